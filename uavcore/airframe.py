@@ -49,7 +49,9 @@ class AirframeInfo:
     """Identification of the airframe."""
 
     name: str = field(metadata=spec(doc="short name used in logs and reports"))
-    frame: FrameKind = field(metadata=spec(doc="rotor layout: 'plus' (paper) or 'quad_x' (PX4/ArduPilot)"))
+    frame: FrameKind = field(
+        metadata=spec(doc="rotor layout: 'plus' (paper) or 'quad_x' (PX4/ArduPilot)")
+    )
     description: str = field(default="", metadata=spec(doc="free text: origin of the figures"))
 
 
@@ -69,11 +71,18 @@ class Body:
         metadata=spec(doc="h: rotor plane above the centre of mass", unit="m", ge=-1.0, le=1.0),
     )
     drag_area_m2: float = field(
-        default=0.0, metadata=spec(doc="A_c: reference area of translational drag", unit="m^2", ge=0.0)
+        default=0.0,
+        metadata=spec(doc="A_c: reference area of translational drag", unit="m^2", ge=0.0),
     )
-    drag_coeff_x: float = field(default=0.0, metadata=spec(doc="C_x: drag coefficient, north", ge=0.0))
-    drag_coeff_y: float = field(default=0.0, metadata=spec(doc="C_y: drag coefficient, east", ge=0.0))
-    drag_coeff_z: float = field(default=0.0, metadata=spec(doc="C_z: drag coefficient, down", ge=0.0))
+    drag_coeff_x: float = field(
+        default=0.0, metadata=spec(doc="C_x: drag coefficient, north", ge=0.0)
+    )
+    drag_coeff_y: float = field(
+        default=0.0, metadata=spec(doc="C_y: drag coefficient, east", ge=0.0)
+    )
+    drag_coeff_z: float = field(
+        default=0.0, metadata=spec(doc="C_z: drag coefficient, down", ge=0.0)
+    )
     air_density_kg_m3: float = field(
         default=1.225, metadata=spec(doc="rho: air density", unit="kg/m^3", gt=0.0, le=2.0)
     )
@@ -137,8 +146,12 @@ class Motor:
     speed_at_pwm_min_rad_s: float = field(
         default=0.0, metadata=spec(doc="rotor speed at PWM min", unit="rad/s", ge=0.0)
     )
-    pwm_min_us: int = field(default=1000, metadata=spec(doc="ESC PWM at zero throttle", unit="us", ge=500, le=2500))
-    pwm_max_us: int = field(default=2000, metadata=spec(doc="ESC PWM at full throttle", unit="us", ge=500, le=2500))
+    pwm_min_us: int = field(
+        default=1000, metadata=spec(doc="ESC PWM at zero throttle", unit="us", ge=500, le=2500)
+    )
+    pwm_max_us: int = field(
+        default=2000, metadata=spec(doc="ESC PWM at full throttle", unit="us", ge=500, le=2500)
+    )
 
     def __post_init__(self) -> None:
         if self.pwm_max_us <= self.pwm_min_us:
@@ -230,13 +243,13 @@ def rotor_layout(
     frame: FrameKind, arm_length_m: float, rotor_height_m: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rotor hub positions (4, 3) FRD [m] and spins (4,) for a frame kind (see module doc)."""
-    l = arm_length_m
+    arm = arm_length_m
     if frame == "quad_x":
-        a = l / math.sqrt(2.0)
+        a = arm / math.sqrt(2.0)
         xy = [(a, a), (-a, -a), (a, -a), (-a, a)]
         spin = [1.0, 1.0, -1.0, -1.0]
     elif frame == "plus":
-        xy = [(l, 0.0), (-l, 0.0), (0.0, -l), (0.0, l)]
+        xy = [(arm, 0.0), (-arm, 0.0), (0.0, -arm), (0.0, arm)]
         spin = [1.0, 1.0, -1.0, -1.0]
     else:  # pragma: no cover - excluded by the schema's Literal
         raise ValueError(f"unknown frame {frame!r}")

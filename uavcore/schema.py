@@ -110,7 +110,9 @@ def build(cls: type[T], table: Mapping[str, Any], path: str | Path, prefix: str 
     for key in table:
         if key not in fields:
             allowed = ", ".join(sorted(fields))
-            raise ConfigError(path, prefix + key, None, f"unknown key; allowed keys here: {allowed}")
+            raise ConfigError(
+                path, prefix + key, None, f"unknown key; allowed keys here: {allowed}"
+            )
     kwargs: dict[str, Any] = {}
     for name, f in fields.items():
         key = prefix + name
@@ -147,7 +149,9 @@ def _type_name(tp: Any) -> str:
     )
 
 
-def _check_bounds(x: float, md: Mapping[str, Any], path: str | Path, key: str, shown: object) -> None:
+def _check_bounds(
+    x: float, md: Mapping[str, Any], path: str | Path, key: str, shown: object
+) -> None:
     if not math.isfinite(x):
         raise ConfigError(path, key, shown, "must be a finite number")
     checks = (
@@ -167,8 +171,8 @@ def _check_bounds(x: float, md: Mapping[str, Any], path: str | Path, key: str, s
 def _convert(tp: Any, value: Any, md: Mapping[str, Any], path: str | Path, key: str) -> Any:
     origin = get_origin(tp)
     if origin in (typing.Union, types.UnionType):
-        args = [a for a in get_args(tp) if a is not type(None)]
-        return _convert(args[0], value, md, path, key)
+        members = [a for a in get_args(tp) if a is not type(None)]
+        return _convert(members[0], value, md, path, key)
     if dataclasses.is_dataclass(tp):
         return build(tp, value, path, key + ".")  # type: ignore[arg-type]
     if origin is typing.Literal:
@@ -176,13 +180,12 @@ def _convert(tp: Any, value: Any, md: Mapping[str, Any], path: str | Path, key: 
             raise ConfigError(path, key, value, f"must be {_type_name(tp)}")
         return value
     if origin is tuple:
-        args = get_args(tp)
         if not isinstance(value, list):
             raise ConfigError(path, key, value, "must be an array")
         n = md.get("length")
         if n is not None and len(value) != n:
             raise ConfigError(path, key, value, f"must be an array of {n} elements")
-        elem = args[0]
+        elem = get_args(tp)[0]
         if dataclasses.is_dataclass(elem):
             return tuple(build(elem, v, path, f"{key}[{i}].") for i, v in enumerate(value))  # type: ignore[arg-type]
         return tuple(_convert(elem, v, md, path, f"{key}[{i}]") for i, v in enumerate(value))
