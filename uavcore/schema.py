@@ -86,6 +86,10 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(p, "", None, "file not found") from None
     except IsADirectoryError:
         raise ConfigError(p, "", None, "is a directory, expected a TOML file") from None
+    except PermissionError:
+        raise ConfigError(p, "", None, "cannot read the file (permission denied)") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(p, "", None, f"not UTF-8 text, so not TOML ({exc.reason})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(p, "", None, f"not valid TOML ({exc})") from None
 
