@@ -1,0 +1,109 @@
+"""The SITL's three clocks: real time, speed-up and lockstep.
+
+Simulated time is the only time inside the SITL: physics, firmware timeouts
+(offboard loss, auto-disarm, GUID_TIMEOUT), stream rates and every message
+timestamp (``time_boot_ms``) follow it. A clock only decides how simulated
+time relates to the wall (``time.monotonic()``):
+
+``realtime``  simulated time = wall time since start (what QGC, MAVSDK, field use).
+``speedup``   simulated time = S x wall time; the loop sleeps to hold the pace
+              and, if the machine cannot keep up, runs as fast as it can and
+              reports the achieved factor.
+``lockstep``  simulated time advances only when every participating client
+              has answered the latest state (below); no sleeping, so a run goes
+              as fast as the slowest participant allows and is deterministic.
+
+Lockstep contract (for our companions; external tools should use realtime or speedup)
+---------------------------------------------------------------------------------
+- The world advances in ticks of ``period_s`` (default 20 ms: the companion's
+  50 Hz loop). After advancing to tick time ``T`` the SITL sends the telemetry
+  that is due, stamped with ``time_boot_ms <= T``.
+- A participant answers tick ``T`` by sending, after any commands it has for
+  that tick, one SET_ATTITUDE_TARGET with ``time_boot_ms >= T`` (the stamp of
+  the newest telemetry it used). The setpoint is its last message of the tick.
+- The SITL drains its sockets and advances to ``T + period_s`` once every
+  participant's newest stamp is ``>= T``. So all messages a client sends for
+  tick ``T`` are handled before the world moves, in the order sent: the same
+  run twice gives the same logs.
+- Participants: every vehicle by default. The world does not start until
+  each participant has sent its first setpoint (a companion streams idle
+  setpoints from connection on, as PX4's offboard mode requires anyway).
+- A participant that does not answer within ``timeout_s`` of wall time is
+  dropped from lockstep (logged, STATUSTEXT); the world goes on and its vehicle
+  meets the firmware's own offboard-loss failsafe in simulated time. It rejoins
+  as soon as its stamp catches up with the current tick.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+ClockKind = Literal["realtime", "speedup", "lockstep"]
+
+
+@dataclass(frozen=True)
+class ClockConfig:
+    """How simulated time relates to wall time."""
+
+    kind: ClockKind = "realtime"
+    speedup: float = 1.0
+    """simulated seconds per wall second (speedup only)"""
+    lockstep_period_s: float = 0.02
+    lockstep_timeout_s: float = 5.0
+    """wall seconds a participant may stay silent before it is dropped"""
+    lockstep_start_timeout_s: float = 60.0
+    """wall seconds to wait for every participant's first setpoint"""
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("realtime", "speedup", "lockstep"):
+            raise ValueError(f"kind: {self.kind!r} is not realtime, speedup or lockstep")
+        if not (0.01 <= self.speedup <= 10_000.0):
+            raise ValueError(f"speedup: {self.speedup} must be within 0.01..10000")
+        if not (0.001 <= self.lockstep_period_s <= 1.0):
+            raise ValueError(f"lockstep_period_s: {self.lockstep_period_s} must be 0.001..1 s")
+        if self.lockstep_timeout_s <= 0.0 or self.lockstep_start_timeout_s <= 0.0:
+            raise ValueError("lockstep_timeout_s: timeouts must be > 0")
+
+    @property
+    def factor(self) -> float:
+        """Target simulated seconds per wall second (inf for lockstep: as fast as possible)."""
+        if self.kind == "realtime":
+            return 1.0
+        if self.kind == "speedup":
+            return self.speedup
+        return float("inf")
+
+
+class Pacer:
+    """Holds a loop to a simulated-per-wall-second factor; measures what it achieved."""
+
+    def __init__(self, factor: float) -> None:
+        self.factor = factor
+        self._wall0 = time.monotonic()
+        self._sim0 = 0.0
+        self.slept_s = 0.0
+
+    def restart(self, sim_s: float) -> None:
+        """Start pacing from simulated time ``sim_s`` now (after a pause, e.g. lockstep start)."""
+        self._wall0 = time.monotonic()
+        self._sim0 = sim_s
+
+    def wait_until(self, sim_s: float) -> None:
+        """Sleep until the wall clock reaches the moment that maps to ``sim_s``."""
+        if self.factor == float("inf"):
+            return
+        target = self._wall0 + (sim_s - self._sim0) / self.factor
+        delay = target - time.monotonic()
+        if delay > 0.0:
+            time.sleep(delay)
+            self.slept_s += delay
+        elif delay < -1.0:
+            # More than a second behind: do not try to catch up in a burst later.
+            self.restart(sim_s)
+
+    def achieved_factor(self, sim_s: float) -> float:
+        """Simulated seconds per wall second since the last restart."""
+        wall = time.monotonic() - self._wall0
+        return (sim_s - self._sim0) / wall if wall > 0 else float("nan")
