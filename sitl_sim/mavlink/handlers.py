@@ -57,7 +57,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-SETPOINT_WARN_PERIOD_S = 5.0
 """At most one STATUSTEXT per this many simulated seconds for rejected setpoints."""
 
 _GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
@@ -149,7 +148,6 @@ class MessageHandlers:
 
     def __init__(self, ep: VehicleEndpoint) -> None:
         self.ep = ep
-        self._last_setpoint_warn_s = -math.inf
         self._table: dict[int, Callable[[Link, mavlink2.MAVLink_message, float], None]] = {
             mavlink2.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             mavlink2.MAVLINK_MSG_ID_COMMAND_LONG: self._command_long,
@@ -345,10 +343,8 @@ class MessageHandlers:
         ep.last_setpoint_now_s = now_s
         verdict = ep.firmware.handle_attitude_target(target, now_s)
         if not verdict.accepted:
+            # The firmware queues the (rate-limited) STATUSTEXT warning as a step event.
             self._count(Count.SETPOINT_REJECTED)
-            if now_s - self._last_setpoint_warn_s >= SETPOINT_WARN_PERIOD_S and verdict.reason:
-                self._last_setpoint_warn_s = now_s
-                ep.send_statustext(Severity.WARNING, verdict.reason, now_s)
 
     # --- parameters -------------------------------------------------------------------
 

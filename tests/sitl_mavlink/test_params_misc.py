@@ -164,7 +164,9 @@ def test_set_attitude_target_passes_nan_and_records_lockstep(h: Harness) -> None
     assert h.fw.accepted_target is good
     assert h.ep.last_setpoint_time_boot_ms == 1250
     assert h.ep.counters["setpoint_rejected"] == 1 and h.ep.counters["other_target"] == 1
-    assert any(m.get_type() == "STATUSTEXT" and "NaN" in m.text for m in got)
+    # The warning STATUSTEXT is the firmware's job (a rate-limited step event), so the
+    # endpoint itself sends none: one warning per rejection, not two.
+    assert not any(m.get_type() == "STATUSTEXT" for m in got)
     targets = [m for m in h.run(0.3) if m.get_type() == "ATTITUDE_TARGET"]
     assert targets and targets[-1].thrust == pytest.approx(0.6)
 
