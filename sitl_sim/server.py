@@ -1,0 +1,323 @@
+"""The SITL server: one physics world, N emulated autopilots, N MAVLink endpoints, one clock.
+
+One frame of the loop is one attitude-loop period (default 4 ms, 250 Hz),
+read top to bottom like ArduPilot's ``SIM_Multicopter::update``:
+
+1. every endpoint reads its sockets (commands, set-points, params) into its firmware;
+2. every firmware steps its state machine and picks a set-point;
+3. every attitude stage turns the set-point into PWM (law + mixer);
+4. the world integrates ``physics_per_attitude`` RK4 steps with that PWM held;
+5. contacts (vehicle-vehicle, vehicle-obstacle) are checked and reported;
+6. every endpoint publishes the telemetry that is due at the new time.
+
+The clock (sitl_sim/clock.py) then paces the loop: sleep to wall time (realtime,
+speedup), or, in lockstep, wait at each tick until every participant answered.
+"""
+
+from __future__ import annotations
+
+import select
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from companion.control.gains import GainsFile
+from sitl_sim.clock import ClockConfig, Pacer
+from sitl_sim.closed_loop import LoopRates
+from sitl_sim.firmware.api import Persona, Severity, VehicleSnapshot
+from sitl_sim.firmware.attitude_stage import AttitudeStage
+from sitl_sim.firmware.commander import VehicleFirmware
+from sitl_sim.firmware.params import ParamStore
+from sitl_sim.mavlink.endpoint import PortPlan, VehicleEndpoint, check_fleet_ports
+from sitl_sim.mavlink.telemetry import TelemetrySnapshot
+from sitl_sim.physics import layout as L
+from sitl_sim.physics.wind import Wind
+from sitl_sim.physics.world import World
+from sitl_sim.runlog import RunLog
+from sitl_sim.world_config import ContactMonitor, Obstacle
+from uavcore.airframe import Airframe
+from uavcore.geo import GeoPoint, geodetic_from_ned
+
+
+@dataclass(frozen=True)
+class SitlConfig:
+    """Everything a SITL run needs (the CLI builds it from arguments).
+
+    Attributes:
+        airframes: one per vehicle.
+        gains: one per vehicle (the firmware's attitude gains, BS_* params' defaults).
+        start_ned_m: (N, 3) start positions in the world frame (origin = ``home``) [m].
+        start_yaw_rad: (N,) start headings [rad].
+        home: the world home (vehicle i's own home is its start point on the ground).
+        persona: "px4" or "ardupilot".
+        clock: real time / speed-up / lockstep.
+        rates: physics and attitude-loop rates (position_hz unused here).
+        ports: the UDP port scheme.
+        signing_key: key file for MAVLink 2 signing (all vehicles), or None.
+        log_dir: run log folder (events, state CSV, one tlog per vehicle), or None.
+        param_dir: folder for persisted parameters (vehicle<i>.json), or None.
+        obstacles: box obstacles of the world.
+        wind: the wind field.
+        duration_s: stop after this much simulated time (None: until interrupted).
+        ap_stream_default: ArduPilot persona streams without being asked (for MAVSDK).
+        lockstep_vehicles: indices taking part in lockstep (None: all).
+    """
+
+    airframes: tuple[Airframe, ...]
+    gains: tuple[GainsFile, ...]
+    start_ned_m: np.ndarray
+    start_yaw_rad: np.ndarray
+    home: GeoPoint = field(default_factory=lambda: GeoPoint(47.397742, 8.545594, 488.0))
+    persona: Persona = Persona.PX4
+    clock: ClockConfig = field(default_factory=ClockConfig)
+    rates: LoopRates = field(default_factory=LoopRates)
+    ports: PortPlan = field(default_factory=PortPlan)
+    signing_key: Path | None = None
+    log_dir: Path | None = None
+    param_dir: Path | None = None
+    obstacles: tuple[Obstacle, ...] = ()
+    wind: Wind = field(default_factory=Wind)
+    duration_s: float | None = None
+    ap_stream_default: bool = False
+    lockstep_vehicles: tuple[int, ...] | None = None
+
+    @property
+    def n(self) -> int:
+        return len(self.airframes)
+
+
+@dataclass
+class RunSummary:
+    """How a run went (printed by the CLI, asserted by tests)."""
+
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    frames: int = 0
+    contacts: int = 0
+    lockstep_dropouts: int = 0
+    reason: str = ""
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else float("nan")
+
+
+class Sitl:
+    """A running SITL world. Build, then :meth:`run` (or drive :meth:`frame` in tests)."""
+
+    def __init__(self, cfg: SitlConfig) -> None:
+        if cfg.n < 1:
+            raise ValueError("vehicles: need at least 1")
+        check_fleet_ports(cfg.n, cfg.ports)
+        self.cfg = cfg
+        self.rates = cfg.rates
+        self.dt_att = 1.0 / cfg.rates.attitude_hz
+        self.world = World(
+            cfg.airframes,
+            np.asarray(cfg.start_ned_m, dtype=float),
+            list(cfg.start_yaw_rad),
+            wind=cfg.wind,
+            dt_s=1.0 / cfg.rates.physics_hz,
+        )
+        # each vehicle's home is its start point on the ground
+        self.home_offset_ned_m = np.asarray(cfg.start_ned_m, dtype=float).copy()
+        self.home_offset_ned_m[:, 2] = 0.0
+        self.log = RunLog(cfg.log_dir, cfg.n)
+        self.firmwares: list[VehicleFirmware] = []
+        self.stages: list[AttitudeStage] = []
+        self.endpoints: list[VehicleEndpoint] = []
+        self._params_version: list[int] = []
+        self.now_s = 0.0
+        try:
+            for i in range(cfg.n):
+                home_i = GeoPoint(*geodetic_from_ned(self.home_offset_ned_m[i], cfg.home))
+                persist = cfg.param_dir / f"vehicle{i}.json" if cfg.param_dir else None
+                params = ParamStore(cfg.persona, cfg.gains[i], sysid=i + 1, persist_path=persist)
+                fw = VehicleFirmware(
+                    cfg.persona,
+                    cfg.airframes[i],
+                    cfg.gains[i],
+                    params,
+                    sysid=i + 1,
+                    stream_by_default=True if cfg.ap_stream_default else None,
+                    home_alt_amsl_m=home_i.alt_m,
+                )
+                self.firmwares.append(fw)
+                self.stages.append(AttitudeStage(cfg.airframes[i], fw.attitude_params()))
+                self._params_version.append(fw.params_version)
+                tlog = cfg.log_dir / f"vehicle{i}.tlog" if cfg.log_dir else None
+                self.endpoints.append(
+                    VehicleEndpoint(
+                        i,
+                        cfg.persona,
+                        fw,
+                        home_i,
+                        sysid=i + 1,
+                        ports=cfg.ports,
+                        signing=cfg.signing_key,
+                        tlog_path=tlog,
+                    )
+                )
+        except BaseException:
+            self.close()
+            raise
+        radii = np.array([1.25 * a.body.arm_length_m for a in cfg.airframes])
+        self.contacts = ContactMonitor(radii, cfg.obstacles)
+        self.summary = RunSummary()
+        self.participants = (
+            set(range(cfg.n)) if cfg.lockstep_vehicles is None else set(cfg.lockstep_vehicles)
+        )
+        self.dropped: set[int] = set()
+        for ep in self.endpoints:  # an at-rest picture at t = 0 (heartbeat first)
+            ep.publish(0.0, self._telemetry(ep.index))
+
+    # --- one frame -------------------------------------------------------------------------
+
+    def _snapshot(self, i: int) -> VehicleSnapshot:
+        x = self.world.state[i]
+        return VehicleSnapshot(
+            pos_ned_m=x[L.POS] - self.home_offset_ned_m[i],
+            vel_ned_m_s=x[L.VEL].copy(),
+            q_frd_to_ned=x[L.QUAT].copy(),
+            rates_frd_rad_s=x[L.RATES].copy(),
+            on_ground=bool(x[2] >= self.world.ground_down_m - 1e-6),
+        )
+
+    def _telemetry(self, i: int) -> TelemetrySnapshot:
+        x = self.world.state[i]
+        af = self.cfg.airframes[i]
+        pwm = self.world.pwm_us[i]
+        span = af.motor.pwm_max_us - af.motor.pwm_min_us
+        return TelemetrySnapshot(
+            time_s=self.now_s,
+            pos_ned_m=x[L.POS] - self.home_offset_ned_m[i],
+            vel_ned_m_s=x[L.VEL].copy(),
+            q_frd_to_ned=x[L.QUAT].copy(),
+            rates_frd_rad_s=x[L.RATES].copy(),
+            servo_pwm_us=pwm.copy(),
+            actuator_norm=np.clip((pwm - af.motor.pwm_min_us) / span, 0.0, 1.0),
+        )
+
+    def frame(self) -> None:
+        """Advance the world by one attitude period (see the module doc)."""
+        now = self.now_s
+        for ep in self.endpoints:
+            ep.poll(now)
+        pwm = np.empty((self.cfg.n, 4))
+        for i, (fw, stage) in enumerate(zip(self.firmwares, self.stages, strict=True)):
+            if fw.params_version != self._params_version[i]:
+                stage.params = fw.attitude_params()
+                self._params_version[i] = fw.params_version
+            x = self.world.state[i]
+            fw.set_rotor_speeds(x[L.ROTOR])
+            out = fw.step(now, self._snapshot(i), self.dt_att)
+            for ev in out.events:
+                self.endpoints[i].send_statustext(ev.severity, ev.text, now)
+                self.log.event(now, i, "statustext", ev.text, severity=int(ev.severity))
+            if out.setpoint is None:
+                stage.reset()
+                pwm[i] = self.cfg.airframes[i].motor.pwm_min_us
+            else:
+                pwm[i] = stage.step(x[L.QUAT], x[L.RATES], out.setpoint, self.dt_att).mix.pwm_us
+        self.world.set_pwm(pwm)
+        self.world.step(self.rates.physics_per_attitude)
+        self.now_s = self.world.time_s
+        self.summary.frames += 1
+        for c in self.contacts.update(self.world.state[:, L.POS]):
+            self._report_contact(c.kind, c.a, c.b, c.distance_m)
+        for i, ep in enumerate(self.endpoints):
+            ep.publish(self.now_s, self._telemetry(i))
+        if self.log.state_due(self.now_s):
+            self.log.state(
+                self.now_s,
+                self.world.state,
+                self.world.pwm_us,
+                [fw.armed for fw in self.firmwares],
+                [fw.heartbeat().mode_name for fw in self.firmwares],
+            )
+
+    def _report_contact(self, kind: str, a: int, b: int, dist: float) -> None:
+        self.summary.contacts += 1
+        if kind == "vehicle":
+            texts = {a: f"Collision with vehicle {b + 1}", b: f"Collision with vehicle {a + 1}"}
+        else:
+            name = self.cfg.obstacles[b].name or f"obstacle {b}"
+            texts = {a: f"Collision with {name}"}
+        for i, text in texts.items():
+            self.endpoints[i].send_statustext(Severity.CRITICAL, text, self.now_s)
+        self.log.event(self.now_s, a, "collision", texts[a], other=b, with_=kind, distance_m=dist)
+
+    # --- lockstep --------------------------------------------------------------------------
+
+    def _answered(self, i: int) -> bool:
+        stamp = self.endpoints[i].last_setpoint_time_boot_ms
+        return stamp is not None and stamp >= round(self.now_s * 1000.0)
+
+    def _wait_for_answers(self, deadline_s: float) -> None:
+        """Lockstep: poll until every participant answered the current tick (or drop it)."""
+        socks = [s for ep in self.endpoints for s in ep.sockets()]
+        while True:
+            waiting = [i for i in self.participants if not self._answered(i)]
+            for i in list(self.dropped):
+                if self._answered(i):
+                    self.dropped.discard(i)
+                    self.log.event(self.now_s, i, "lockstep", "rejoined lockstep")
+            waiting = [i for i in waiting if i not in self.dropped]
+            if not waiting:
+                return
+            remaining = deadline_s - time.monotonic()
+            if remaining <= 0.0:
+                for i in waiting:
+                    self.dropped.add(i)
+                    self.summary.lockstep_dropouts += 1
+                    text = "Lockstep: companion silent, continuing without it"
+                    self.endpoints[i].send_statustext(Severity.WARNING, text, self.now_s)
+                    self.log.event(self.now_s, i, "lockstep", text)
+                return
+            ready, _, _ = select.select(socks, [], [], min(remaining, 0.1))
+            if ready:
+                for i in waiting:
+                    self.endpoints[i].poll(self.now_s)
+
+    # --- the run ---------------------------------------------------------------------------
+
+    def run(
+        self, progress: Callable[[Sitl], None] | None = None, progress_period_s: float = 2.0
+    ) -> RunSummary:
+        """Run until ``duration_s`` of simulated time (or KeyboardInterrupt from the caller)."""
+        clock = self.cfg.clock
+        lockstep = clock.kind == "lockstep"
+        wall0 = time.monotonic()
+        next_progress = wall0 + progress_period_s
+        frames_per_tick = max(1, round(clock.lockstep_period_s * self.rates.attitude_hz))
+        pacer = Pacer(clock.factor)
+        if lockstep:
+            self._wait_for_answers(time.monotonic() + clock.lockstep_start_timeout_s)
+        pacer.restart(self.now_s)
+        try:
+            while self.cfg.duration_s is None or self.now_s < self.cfg.duration_s - 1e-9:
+                if lockstep:
+                    for _ in range(frames_per_tick):
+                        self.frame()
+                    self._wait_for_answers(time.monotonic() + clock.lockstep_timeout_s)
+                else:
+                    self.frame()
+                    pacer.wait_until(self.now_s)
+                if progress is not None and time.monotonic() >= next_progress:
+                    next_progress += progress_period_s
+                    self.summary.sim_time_s = self.now_s
+                    self.summary.wall_time_s = time.monotonic() - wall0
+                    progress(self)
+            self.summary.reason = "duration reached"
+        finally:
+            self.summary.sim_time_s = self.now_s
+            self.summary.wall_time_s = time.monotonic() - wall0
+        return self.summary
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            ep.close()
+        self.log.close()

@@ -1,0 +1,150 @@
+"""Fixtures that start the real ``sitl-sim`` process on free loopback ports and always end it.
+
+Usage in a test::
+
+    def test_x(sitl_process):
+        sim = sitl_process("--vehicles", "2", "--persona", "px4")
+        conn = sim.pymavlink(0)         # pymavlink connection to vehicle 0's API link
+        ...
+
+Each started process gets its own ``--port-offset`` (a block of free ports), its
+output goes to files in the test's tmp folder (shown on failure), and the
+fixture terminates it by PID at the end of the test, killing it if it does not
+exit within 5 s.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+API_LOCAL, API_REMOTE, GCS_LOCAL, GCS_REMOTE = 14580, 14540, 18570, 14550
+
+
+def _free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+_used_offsets: set[int] = set()
+
+
+def free_port_offset(n_vehicles: int) -> int:
+    """A --port-offset whose every port (API, GCS, both directions) is free now."""
+    for offset in range(2000 + 200 * (os.getpid() % 50), 40000, 200):
+        if offset in _used_offsets:
+            continue
+        ports = [GCS_REMOTE + offset]
+        for i in range(n_vehicles):
+            ports += [API_LOCAL + offset + i, API_REMOTE + offset + i, GCS_LOCAL + offset + i]
+        if all(_free(p) for p in ports):
+            _used_offsets.add(offset)
+            return offset
+    raise RuntimeError("no free block of UDP ports on loopback")
+
+
+@dataclass
+class SitlProcess:
+    """A running ``sitl-sim``; ports follow PX4's scheme plus ``offset``."""
+
+    proc: subprocess.Popen[bytes]
+    offset: int
+    n_vehicles: int
+    out_path: Path
+    err_path: Path
+    connections: list[object] = field(default_factory=list)
+
+    def api_port(self, i: int) -> int:
+        """The port a client listens on for vehicle i's API link (14540 + i + offset)."""
+        return API_REMOTE + self.offset + i
+
+    def gcs_port(self) -> int:
+        return GCS_REMOTE + self.offset
+
+    def pymavlink(self, i: int = 0, **kw: object) -> object:
+        """A pymavlink connection listening on vehicle i's API port (closed at teardown)."""
+        from pymavlink import mavutil
+
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.api_port(i)}", **kw)
+        self.connections.append(conn)
+        return conn
+
+    def output(self) -> str:
+        return self.out_path.read_text(errors="replace") + self.err_path.read_text(errors="replace")
+
+    def stop(self) -> int | None:
+        """Terminate (SIGINT, then SIGTERM, then SIGKILL) and return the exit status."""
+        for conn in self.connections:
+            with contextlib.suppress(Exception):
+                conn.close()  # type: ignore[attr-defined]
+        self.connections.clear()
+        if self.proc.poll() is None:
+            for sig, wait_s in ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(self.proc.pid, sig)
+                try:
+                    self.proc.wait(timeout=wait_s)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        return self.proc.returncode
+
+
+@pytest.fixture
+def sitl_process(
+    tmp_path: Path, request: pytest.FixtureRequest
+) -> Iterator[Callable[..., SitlProcess]]:
+    """Factory: start ``sitl-sim`` with extra arguments; every process is stopped afterwards."""
+    started: list[SitlProcess] = []
+
+    def start(*args: str, vehicles: int = 1, wait_s: float = 20.0) -> SitlProcess:
+        offset = free_port_offset(vehicles)
+        k = len(started)
+        out, err = tmp_path / f"sitl{k}.out", tmp_path / f"sitl{k}.err"
+        cmd = [
+            sys.executable, "-m", "sitl_sim.cli", "--vehicles", str(vehicles),
+            "--port-offset", str(offset), *args,
+        ]  # fmt: skip
+        with out.open("wb") as fo, err.open("wb") as fe:
+            proc = subprocess.Popen(cmd, cwd=ROOT, stdout=fo, stderr=fe)
+        sim = SitlProcess(proc, offset, vehicles, out, err)
+        started.append(sim)
+        deadline = time.monotonic() + wait_s
+        last_port = API_LOCAL + offset + vehicles - 1
+        while True:  # ready once the last vehicle's API socket is bound
+            if proc.poll() is not None:
+                raise RuntimeError(f"sitl-sim exited with {proc.returncode}:\n{sim.output()}")
+            if not _free(last_port):
+                return sim
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"sitl-sim did not bind port {last_port} in {wait_s} s")
+            time.sleep(0.05)
+
+    yield start
+    failed = request.node.rep_call.failed if hasattr(request.node, "rep_call") else False
+    for sim in started:
+        sim.stop()
+        if failed:
+            print(f"--- sitl-sim output (offset {sim.offset}) ---\n{sim.output()}")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]):  # type: ignore[no-untyped-def]
+    outcome = yield
+    rep = outcome.get_result()
+    setattr(item, "rep_" + rep.when, rep)
