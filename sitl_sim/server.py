@@ -112,6 +112,12 @@ class Sitl:
         if cfg.n < 1:
             raise ValueError("vehicles: need at least 1")
         check_fleet_ports(cfg.n, cfg.ports)
+        frames = cfg.clock.lockstep_period_s * cfg.rates.attitude_hz
+        if cfg.clock.kind == "lockstep" and abs(frames - round(frames)) > 1e-6:
+            raise ValueError(
+                f"lockstep period {cfg.clock.lockstep_period_s * 1e3:g} ms must be a whole number "
+                f"of attitude-loop periods ({1e3 / cfg.rates.attitude_hz:g} ms)"
+            )
         self.cfg = cfg
         self.rates = cfg.rates
         self.dt_att = 1.0 / cfg.rates.attitude_hz
@@ -171,6 +177,7 @@ class Sitl:
             set(range(cfg.n)) if cfg.lockstep_vehicles is None else set(cfg.lockstep_vehicles)
         )
         self.dropped: set[int] = set()
+        self._drop_stamp: dict[int, int] = {}
         for ep in self.endpoints:  # an at-rest picture at t = 0 (heartbeat first)
             ep.publish(0.0, self._telemetry(ep.index))
 
@@ -257,21 +264,33 @@ class Sitl:
         return stamp is not None and stamp >= round(self.now_s * 1000.0)
 
     def _wait_for_answers(self, deadline_s: float) -> None:
-        """Lockstep: poll until every participant answered the current tick (or drop it)."""
+        """Lockstep: poll until every participant answered the current tick (or drop it).
+
+        A dropped participant rejoins as soon as it sends a set-point newer than the
+        last one it had sent when it was dropped; the next tick then waits for it again.
+        (Requiring it to catch up with the current tick would never happen: while it is
+        out, nothing paces the world.)
+        """
         socks = [s for ep in self.endpoints for s in ep.sockets()]
         while True:
-            waiting = [i for i in self.participants if not self._answered(i)]
             for i in list(self.dropped):
-                if self._answered(i):
+                stamp = self.endpoints[i].last_setpoint_time_boot_ms
+                if stamp is not None and stamp > self._drop_stamp.get(i, -1):
                     self.dropped.discard(i)
                     self.log.event(self.now_s, i, "lockstep", "rejoined lockstep")
-            waiting = [i for i in waiting if i not in self.dropped]
+            waiting = [
+                i
+                for i in sorted(self.participants)
+                if i not in self.dropped and not self._answered(i)
+            ]
             if not waiting:
                 return
             remaining = deadline_s - time.monotonic()
             if remaining <= 0.0:
                 for i in waiting:
                     self.dropped.add(i)
+                    stamp = self.endpoints[i].last_setpoint_time_boot_ms
+                    self._drop_stamp[i] = -1 if stamp is None else stamp
                     self.summary.lockstep_dropouts += 1
                     text = "Lockstep: companion silent, continuing without it"
                     self.endpoints[i].send_statustext(Severity.WARNING, text, self.now_s)
@@ -279,8 +298,8 @@ class Sitl:
                 return
             ready, _, _ = select.select(socks, [], [], min(remaining, 0.1))
             if ready:
-                for i in waiting:
-                    self.endpoints[i].poll(self.now_s)
+                for ep in self.endpoints:
+                    ep.poll(self.now_s)
 
     # --- the run ---------------------------------------------------------------------------
 

@@ -334,7 +334,9 @@ class VehicleEndpoint:
         handled = 0
         for link in self.links:
             handled += self._poll_link(link, now_s)
-            self._drain_params(link, now_s)
+        # Queued PARAM_VALUEs go out in publish(), once per frame: how often poll() is
+        # called depends on wall timing (lockstep waits), so flushing here would make the
+        # outgoing stream, and the tlog, depend on it.
         return handled
 
     def publish(self, now_s: float, snap: TelemetrySnapshot) -> int:

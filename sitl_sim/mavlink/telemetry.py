@@ -75,7 +75,8 @@ SYS_STATUS_SENSORS = (
 )
 """No RC receiver is simulated, so RC is not reported (as PX4 SITL without a joystick)."""
 
-# AUTOPILOT_VERSION (checklist 1.4).
+# AUTOPILOT_VERSION (checklist 1.4), less SET_POSITION_TARGET_*: the SITL does not
+# implement position/velocity set-points, and a client must not be told it does.
 PX4_CAPABILITIES = (
     mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
     | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT
@@ -83,7 +84,6 @@ PX4_CAPABILITIES = (
     | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-    | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | mavlink2.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
     | mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
@@ -96,8 +96,6 @@ ARDUPILOT_CAPABILITIES = (
     | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
     | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-    | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-    | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
     | mavlink2.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
     | mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
@@ -257,6 +255,7 @@ class TelemetryEncoder:
             mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
             mavlink2.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
             mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+            mavlink2.MAVLINK_MSG_ID_TIMESYNC: self._timesync_request,
         }
 
     def known(self, msgid: int) -> bool:
@@ -291,6 +290,10 @@ class TelemetryEncoder:
             int(hb.system_status) & 0xFF,
             MAVLINK_VERSION,
         )
+
+    def _timesync_request(self, f: _Frame) -> mavlink2.MAVLink_message:
+        """A TIMESYNC request as PX4's onboard link sends (10.2): tc1 = 0, ts1 = our ns."""
+        return mavlink2.MAVLink_timesync_message(0, max(1, round(f.now_s * 1e9)))
 
     def _sys_status(self, f: _Frame) -> mavlink2.MAVLink_message:
         bat = self.firmware.battery()

@@ -1,0 +1,191 @@
+"""Lockstep clock against the real process (contract: sitl_sim/clock.py docstring).
+
+A scripted client (tests/sitl/lockstep_client.py) arms, switches to OFFBOARD and flies a
+fixed programme. Checked: two runs write identical logs; simulated time stops while the
+client is silent; a client silent for --lockstep-timeout is dropped and its vehicle
+fails safe in simulated time (and rejoins when it answers again); a run is faster than
+real time.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.sitl.conftest import SitlProcess
+from tests.sitl.lockstep_client import (
+    Answer,
+    LockstepClient,
+    altitude_hold_script,
+    climb_and_tilt_script,
+    links_for,
+)
+
+pytestmark = pytest.mark.sitl
+
+PX4_OFFBOARD_MODE = 0x00060000
+PX4_LOITER_MODE = 0x03040000
+MAV_STATE_CRITICAL = 5
+
+
+def _events(folder: Path) -> list[dict]:
+    return [json.loads(ln) for ln in (folder / "events.jsonl").read_text().splitlines()]
+
+
+def _fly_logged_run(sitl_process, log_dir: Path, n: int, duration_s: float) -> LockstepClient:  # type: ignore[no-untyped-def]
+    sim: SitlProcess = sitl_process(
+        "--quiet", "--clock", "lockstep", "--duration", str(duration_s),
+        "--log-dir", str(log_dir), vehicles=n,
+    )  # fmt: skip
+    hold = altitude_hold_script(3.0)
+    client = LockstepClient(
+        links_for(sim.offset, n),
+        lambda t: climb_and_tilt_script(t) if t.vehicle == 0 else hold(t),
+    )
+    try:
+        assert client.run(round(duration_s * 1000), wall_timeout_s=60.0), "lockstep run stalled"
+        assert sim.proc.wait(timeout=20) == 0, sim.output()
+    finally:
+        client.close()
+    return client
+
+
+def test_two_lockstep_runs_write_identical_logs(sitl_process, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    runs = [tmp_path / "a", tmp_path / "b"]
+    clients = [_fly_logged_run(sitl_process, d, n=2, duration_s=6.0) for d in runs]
+    # the flight happened: both armed, in OFFBOARD, airborne
+    for c in clients:
+        for v in c.vehicles:
+            assert [(a.command, a.result) for a in v.acks] == [(400, 0), (176, 0)]
+            hb = v.latest["HEARTBEAT"]
+            assert hb.custom_mode == PX4_OFFBOARD_MODE and hb.base_mode & 128
+        assert -c.vehicles[1].latest["LOCAL_POSITION_NED"].z > 1.5  # altitude hold near 3 m
+    a, b = runs
+    names = sorted(p.name for p in a.iterdir())
+    assert names == [
+        "events.jsonl",
+        "vehicle0.csv",
+        "vehicle0.tlog",
+        "vehicle1.csv",
+        "vehicle1.tlog",
+    ]
+    assert names == sorted(p.name for p in b.iterdir())
+    for name in names:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), f"{name} differs between runs"
+    assert not [e for e in _events(a) if e["kind"] == "lockstep"]  # nobody was dropped
+
+
+def test_world_does_not_advance_while_the_client_is_silent(sitl_process) -> None:  # type: ignore[no-untyped-def]
+    sim: SitlProcess = sitl_process("--quiet", "--clock", "lockstep")
+    client = LockstepClient(links_for(sim.offset, 1), climb_and_tilt_script)
+    v = client.vehicles[0]
+    try:
+        assert client.run(2000, wall_timeout_s=30.0)
+        rx_before = v.link.rx_messages
+        # silent for 1 s of wall time (lockstep timeout 5 s): the world makes the one tick
+        # our answer to 2000 ms allowed, to 2020 ms, and waits there
+        client.pump(1.0, answer=False)
+        assert v.newest_ms == 2020, f"simulated time at {v.newest_ms} ms after 1 s of silence"
+        assert v.link.rx_messages - rx_before < 30  # one tick's telemetry (about 7 messages)
+        # and it goes on when answered
+        assert client.run(2500, wall_timeout_s=30.0)
+        assert v.newest_ms == 2500
+    finally:
+        client.close()
+
+
+def test_a_silent_client_is_dropped_and_its_vehicle_fails_safe(sitl_process, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    sim: SitlProcess = sitl_process(
+        "--quiet", "--clock", "lockstep", "--lockstep-timeout", "1",
+        "--log-dir", str(tmp_path / "log"),
+    )  # fmt: skip
+    client = LockstepClient(links_for(sim.offset, 1), climb_and_tilt_script)
+    v = client.vehicles[0]
+    try:
+        assert client.run(3000, wall_timeout_s=30.0)
+        assert v.latest["HEARTBEAT"].custom_mode == PX4_OFFBOARD_MODE
+        t_silent = time.monotonic()
+        dropped_after: list[float] = []
+
+        def failed_safe() -> bool:
+            if not dropped_after and any("Lockstep" in t for _, t in v.texts):
+                dropped_after.append(time.monotonic() - t_silent)
+            hb = v.latest["HEARTBEAT"]
+            return hb.custom_mode != PX4_OFFBOARD_MODE and hb.system_status == MAV_STATE_CRITICAL
+
+        assert client.pump(10.0, answer=False, stop=failed_safe), "vehicle did not fail safe"
+        assert dropped_after and 0.9 <= dropped_after[0] <= 3.0, dropped_after
+        assert v.latest["HEARTBEAT"].custom_mode == PX4_LOITER_MODE
+        texts = [t for _, t in v.texts]
+        assert "Lockstep: companion silent, continuing without it" in texts
+        assert any(t.startswith("Failsafe: offboard lost") for t in texts)
+
+    finally:
+        client.close()
+        sim.stop()
+    events = _events(tmp_path / "log")
+    drop = [e for e in events if e["kind"] == "lockstep" and "silent" in e["text"]]
+    assert [e["t_s"] for e in drop] == [3.02]  # dropped while waiting for tick 3020
+    fs = [e for e in events if e["text"].startswith("Failsafe: offboard lost")]
+    # the last setpoint arrived at 3.000 s; COM_OF_LOSS_T = 1 s of simulated time
+    assert fs and 4.0 <= fs[0]["t_s"] <= 4.01, fs
+
+
+def test_a_dropped_client_rejoins_when_it_answers_again(sitl_process) -> None:  # type: ignore[no-untyped-def]
+    sim: SitlProcess = sitl_process("--quiet", "--clock", "lockstep", "--lockstep-timeout", "1")
+    client = LockstepClient(links_for(sim.offset, 1), climb_and_tilt_script)
+    v = client.vehicles[0]
+    try:
+        assert client.run(1000, wall_timeout_s=30.0)
+        assert client.pump(5.0, answer=False, stop=lambda: any("Lockstep" in t for _, t in v.texts))
+        v.next_tick_ms = 0  # answer the newest telemetry from now on, every tick
+        client.pump(2.0, answer=True)
+        stamp = v.newest_ms
+        client.pump(1.0, answer=False)  # back in lockstep: the world waits for us again
+        assert v.newest_ms - stamp <= 20, f"world ran on {v.newest_ms - stamp} ms without us"
+    finally:
+        client.close()
+
+
+def test_lockstep_runs_faster_than_real_time(sitl_process) -> None:  # type: ignore[no-untyped-def]
+    sim: SitlProcess = sitl_process("--quiet", "--clock", "lockstep")
+    client = LockstepClient(links_for(sim.offset, 1), climb_and_tilt_script)
+    try:
+        t0 = time.monotonic()
+        assert client.run(10_000, wall_timeout_s=60.0)
+        wall = time.monotonic() - t0
+    finally:
+        client.close()
+    assert 10.0 / wall > 1.0, f"lockstep ran at x{10.0 / wall:.2f}"
+
+
+def _param_list_run(sitl_process, log_dir: Path, one_datagram: bool, gap_s: float) -> None:  # type: ignore[no-untyped-def]
+    sim: SitlProcess = sitl_process(
+        "--quiet", "--clock", "lockstep", "--duration", "1", "--log-dir", str(log_dir)
+    )  # fmt: skip
+    links = links_for(sim.offset, 1)
+
+    def script(t):  # type: ignore[no-untyped-def]
+        a = climb_and_tilt_script(t)
+        if t.time_ms == 100:  # a QGC-like client asks for the parameters mid-flight
+            return Answer(a.setpoint, a.commands, (links[0].mav.param_request_list_encode(1, 1),))
+        return a
+
+    client = LockstepClient(links, script, one_datagram=one_datagram, gap_s=gap_s)
+    try:
+        assert client.run(1000, wall_timeout_s=30.0)
+        assert sim.proc.wait(timeout=20) == 0
+    finally:
+        client.close()
+
+
+def test_tlog_is_identical_however_a_ticks_answer_is_split(sitl_process, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    _param_list_run(sitl_process, tmp_path / "a", one_datagram=True, gap_s=0.0)
+    _param_list_run(sitl_process, tmp_path / "b", one_datagram=False, gap_s=0.005)
+    for name in ("vehicle0.csv", "events.jsonl"):  # the flight itself is the same
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+    a, b = (tmp_path / d / "vehicle0.tlog" for d in "ab")
+    assert a.read_bytes() == b.read_bytes(), "tlog depends on the client's wall timing"
