@@ -81,3 +81,34 @@ def test_a_port_in_use_is_a_clear_error(sitl_process) -> None:  # type: ignore[n
     )  # fmt: skip
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and str(14580 + sim.offset) in proc.stderr
+
+
+def test_per_vehicle_start_positions_from_a_start_file(sitl_process, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from uavcore.geo import GeoPoint, ned_from_geodetic
+
+    start = tmp_path / "start.toml"
+    start.write_text(
+        "[[vehicle]]\nnorth_m = 0.0\neast_m = 0.0\n"
+        "[[vehicle]]\nnorth_m = 30.0\neast_m = -20.0\nyaw_deg = 90.0\n"
+    )
+    sim: SitlProcess = sitl_process("--quiet", "--start", str(start), vehicles=2)
+    home = GeoPoint(47.397742, 8.545594, 488.0)
+    conn = sim.pymavlink(1)
+    gpi = _wait(conn, "GLOBAL_POSITION_INT")
+    ned = ned_from_geodetic(gpi.lat / 1e7, gpi.lon / 1e7, gpi.alt / 1000.0, home)  # type: ignore[attr-defined]
+    assert abs(ned[0] - 30.0) < 0.05 and abs(ned[1] + 20.0) < 0.05
+    assert abs(gpi.hdg / 100.0 - 90.0) < 0.5  # type: ignore[attr-defined]
+    lpn = _wait(conn, "LOCAL_POSITION_NED")
+    assert abs(lpn.x) < 0.01 and abs(lpn.y) < 0.01  # type: ignore[attr-defined]  # relative to its own home
+
+
+def test_a_start_file_with_the_wrong_count_is_refused(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    start = tmp_path / "start.toml"
+    start.write_text("[[vehicle]]\nnorth_m = 0.0\neast_m = 0.0\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "sitl_sim.cli", "-q", "--vehicles", "2", "--start", str(start),
+         "--port-offset", "31400"],
+        capture_output=True, text=True, timeout=60, cwd=ROOT,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert str(start) in proc.stderr and "vehicle" in proc.stderr
