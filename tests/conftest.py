@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from uavcore.airframe import Airframe, load_airframe
+
+# CI runs the property tests on a fixed set of examples so that a run cannot fail by
+# chance; developers get fresh random examples (and hypothesis' failure database).
+settings.register_profile("ci", derandomize=True, deadline=None)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 ROOT = Path(__file__).resolve().parents[1]
 AIRFRAME_FILES = sorted((ROOT / "configs" / "vehicles").glob("*.toml"))

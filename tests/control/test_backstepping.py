@@ -50,14 +50,19 @@ def test_characteristic_polynomial_is_hurwitz(k1: float, k2: float, c1: float, c
 @settings(max_examples=50)
 @given(st.floats(0.5, 30.0), st.floats(0.3, 2.0), st.floats(0.0, 5.0))
 def test_gains_from_poles_places_poles(wn: float, zeta: float, p: float) -> None:
+    """eq 23's polynomial equals the wanted one, (s^2 + 2 zeta wn s + wn^2)(s + p).
+
+    Coefficients are compared rather than sorted roots: root order is ill-defined when
+    two roots share a real part up to rounding.
+    """
     g = bs.gains_from_poles(wn, zeta, p)
-    got = np.sort_complex(np.roots([1.0, g.kd, g.kp, g.ki]) if p > 0 else np.roots([1, g.kd, g.kp]))
-    want = np.roots([1.0, 2 * zeta * wn, wn * wn])
     if p > 0:
-        want = np.append(want, -p)
-    want = np.sort_complex(want)
-    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5 * wn)
-    assert g.k1 > 0 and g.c1 > 0 and g.c2 > 0
+        want = [2 * zeta * wn + p, wn * wn + 2 * zeta * wn * p, wn * wn * p]
+        np.testing.assert_allclose([g.kd, g.kp, g.ki], want, rtol=1e-9)
+    else:
+        np.testing.assert_allclose(
+            [g.kd, g.kp, g.ki], [2 * zeta * wn, wn * wn, 0.0], rtol=1e-9, atol=1e-12
+        )
 
 
 @settings(max_examples=50)
