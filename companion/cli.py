@@ -1,12 +1,15 @@
 """The ``companion`` console script.
 
+    companion --config configs/fleet/sitl_px4.toml            # fly (one vehicle)
+    companion --config configs/fleet/sitl_px4.toml --check    # validate, reach, never arm
     companion tune --airframe os4_plus --axis all --out configs/gains/os4_plus_tuned.toml
 
-Subcommands live in :data:`COMMANDS` (name -> (add-arguments, run)). The flight process of
-a later issue (``companion --config FILE``, ``companion --check``) is meant to arrive as
-top-level options handled when no subcommand is given; today a missing subcommand is a
-usage error. User errors (bad arguments, missing or invalid files, an output that exists)
-are one line on stderr and exit status 2, through :func:`uavcore.cli.run_cli`.
+The flight process is the top-level options (``--config``, ``--check``, ``--run-dir``),
+handled when no subcommand is given; subcommands live in :data:`COMMANDS` (name ->
+(add-arguments, run)). Giving both, or neither, is a usage error. User errors (bad
+arguments, missing or invalid files, an output that exists) are one line on stderr and
+exit status 2, through :func:`uavcore.cli.run_cli`; the flight's exit statuses are in
+:class:`companion.runtime.failsafe.ExitCode` (docs/companion.md).
 """
 
 from __future__ import annotations
@@ -342,7 +345,26 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``companion`` argument parser (one subparser per entry of COMMANDS)."""
     parser = _Parser(
         prog=PROG,
-        description="Companion flight controller of the quadswarm project.",
+        description="Companion flight controller of the quadswarm project: "
+        "'companion --config FILE' flies one vehicle; 'companion COMMAND ...' runs a tool.",
+    )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="fleet config TOML (configs/fleet/*.toml): fly this vehicle's mission",
+    )
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="with --config: validate everything, reach the autopilot, identify it and "
+        "report its health; never arms (exit 0 ok, non-zero with the reason)",
+    )
+    parser.add_argument(
+        "--run-dir",
+        type=Path,
+        metavar="DIR",
+        help="with --config: write the logs here instead of <log dir>/<vehicle>-<time>/",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (help_, (add_args, run)) in COMMANDS.items():
@@ -360,7 +382,13 @@ def _main(argv: Sequence[str] | None) -> int:
     except SystemExit as exc:  # --help
         return int(exc.code or 0)
     if args.command is None:
-        parser.error(f"a command is required: {', '.join(COMMANDS)}")
+        if args.config is None:
+            parser.error(f"give --config FILE (fly) or a command: {', '.join(COMMANDS)}")
+        from companion.runtime.process import run_flight  # pymavlink only for flights
+
+        return run_flight(args.config, check=args.check, run_dir=args.run_dir)
+    if args.config is not None or args.check or args.run_dir is not None:
+        parser.error(f"--config/--check/--run-dir do not go with '{args.command}'")
     args.argv = argv
     run: Callable[[argparse.Namespace], int] = args.run
     return run(args)

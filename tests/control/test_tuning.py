@@ -226,7 +226,7 @@ def test_cli_tune_one_axis_writes_a_loadable_file(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
-        ((), "command is required"),
+        ((), "give --config FILE"),
         (("tune", "--airframe", "os4_plus", "--axis", "rol", "--out", "X"), "--axis"),
         (("tune", "--airframe", "no_such_frame", "--axis", "roll", "--out", "X"), "airframe"),
         (("tune", "--airframe", "os4_plus", "--axis", "roll"), "--out"),

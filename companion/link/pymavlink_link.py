@@ -1,0 +1,303 @@
+"""The pymavlink backend of :class:`companion.link.api.AutopilotLink`.
+
+- Connection by pymavlink URL (``udpin:HOST:PORT``, ``udpout:HOST:PORT``,
+  ``tcp:HOST:PORT``, a serial device with ``baud``), MAVLink 2, ardupilotmega dialect.
+- We are ``source_system`` = the vehicle's sysid, ``source_component`` = 191
+  (MAV_COMP_ID_ONBOARD_COMPUTER); the autopilot is (sysid, 1).
+- HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) when the runtime calls :meth:`send_heartbeat`
+  (it does at 1 Hz of its clock, so lockstep runs stay deterministic).
+- Commands: COMMAND_LONG with ACK matching and resends (:mod:`companion.link.commands`).
+- Parameters: PARAM_REQUEST_READ / PARAM_SET, blocking, with retries; PX4 packs INT32
+  values bytewise into the float field, ArduPilot casts (checklist 4.5).
+- tlog: every message in and out, as pymavlink's own tlogs (8-byte big-endian Unix
+  time in microseconds, then the frame), readable by mavlogdump and MAVExplorer.
+
+``udpin`` waits for the autopilot to speak first (as MAVSDK's ``udpin://``): writes
+before the first received datagram go nowhere. ``udpout`` speaks first (our heartbeat
+tells the autopilot where to send).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import struct
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from pathlib import Path
+from typing import Any, BinaryIO
+
+os.environ.setdefault("MAVLINK20", "1")  # pymavlink picks its wire version from this
+
+from pymavlink import mavutil
+
+from companion.link.api import AttitudeCommand, AutopilotInfo, CommandResult
+from companion.link.commands import CommandTracker
+from companion.link.profiles import ARDUPILOT_DATA_STREAMS_HZ, Profile
+from companion.link.telemetry import MavlinkTelemetry, TelemetrySnapshot
+
+mavutil.set_dialect("ardupilotmega")
+
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
+MAV_STATE_ACTIVE = 4
+MAV_PARAM_TYPE_INT32 = 6
+ATTITUDE_TYPE_MASK = 7
+"""SET_ATTITUDE_TARGET type_mask: ignore the body rates (attitude quaternion + thrust)."""
+FORCE_DISARM_MAGIC = 21196.0
+
+
+class PymavlinkLink:
+    """One autopilot over pymavlink (see the module docstring).
+
+    Args:
+        url: pymavlink connection URL (validated by :mod:`companion.config`).
+        sysid: the vehicle's system id (target, and our own source_system).
+        profile: the autopilot profile (mode numbers, parameter encoding).
+        baud: serial baud rate [bit/s] (serial URLs only).
+        compid: our component id (191).
+        tlog_path: write the tlog here (None: no tlog).
+    """
+
+    def __init__(
+        self,
+        url: str,
+        sysid: int,
+        profile: Profile,
+        *,
+        baud: int = 921600,
+        compid: int = 191,
+        tlog_path: Path | None = None,
+    ) -> None:
+        self.url = url
+        self.sysid = sysid
+        self.compid = compid
+        self.profile = profile
+        self.baud = baud
+        self.tlog_path = tlog_path
+        self._conn: Any = None
+        self._tlog: BinaryIO | None = None
+        self._telemetry = MavlinkTelemetry(sysid)
+        self._commands = CommandTracker(self._send_command_long)
+        self._params: dict[str, tuple[float, int]] = {}
+        self.rx_messages = 0
+        self.tx_messages = 0
+        self.setpoints_sent = 0
+        self.rx_errors = 0
+
+    # --- connection -------------------------------------------------------------------
+
+    def connect(self) -> None:
+        """Open the URL; raises ConnectionError with the reason."""
+        try:
+            self._conn = mavutil.mavlink_connection(
+                self.url,
+                baud=self.baud,
+                source_system=self.sysid,
+                source_component=self.compid,
+                dialect="ardupilotmega",
+                autoreconnect=True,
+                retries=1,
+            )
+        except Exception as exc:  # pymavlink raises OSError, SerialException, ...
+            raise ConnectionError(f"cannot open {self.url}: {exc}") from None
+        self._conn.mav.robust_parsing = True
+        self._conn.mav.set_send_callback(self._on_send)
+        if self.tlog_path is not None:
+            self._tlog = self.tlog_path.open("wb")
+
+    def close(self) -> None:
+        self._commands.cancel_all()
+        if self._conn is not None:
+            with contextlib.suppress(Exception):
+                self._conn.close()
+            self._conn = None
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+
+    def _log(self, frame: bytes) -> None:
+        if self._tlog is not None:
+            usec = int(time.time() * 1e6) & ~3
+            self._tlog.write(struct.pack(">Q", usec) + frame)
+
+    def _on_send(self, msg: Any) -> None:
+        self.tx_messages += 1
+        self._log(bytes(msg.get_msgbuf()))
+
+    # --- receiving --------------------------------------------------------------------
+
+    def poll(self, timeout_s: float, stop: Callable[[], bool] | None = None) -> int:
+        """Receive for at most ``timeout_s`` [s], returning early once ``stop()`` is true."""
+        conn = self._conn
+        if conn is None:
+            raise ConnectionError("not connected")
+        n = 0
+        deadline = time.monotonic() + max(timeout_s, 0.0)
+        while True:
+            if stop is not None and stop():
+                return n
+            try:
+                msg = conn.recv_msg()
+            except OSError:
+                self.rx_errors += 1
+                msg = None
+            now = time.monotonic()
+            if msg is None:
+                self._commands.tick(now)
+                remaining = deadline - now
+                if remaining <= 0.0:
+                    return n
+                conn.select(min(remaining, 0.02))
+                continue
+            n += 1
+            self._handle(msg, now)
+
+    def _handle(self, msg: Any, now: float) -> None:
+        if msg.get_type() == "BAD_DATA":
+            return
+        self.rx_messages += 1
+        self._log(bytes(msg.get_msgbuf()))
+        if not self._telemetry.update(msg, now):
+            return
+        name = msg.get_type()
+        if name == "COMMAND_ACK":
+            if getattr(msg, "target_system", 0) in (0, self.sysid):
+                self._commands.on_ack(int(msg.command), int(msg.result), now)
+        elif name == "PARAM_VALUE":
+            pid = msg.param_id
+            if isinstance(pid, bytes):
+                pid = pid.decode("ascii", "replace")
+            self._params[pid.rstrip("\x00")] = (float(msg.param_value), int(msg.param_type))
+
+    def wait_heartbeat(self, timeout_s: float) -> AutopilotInfo | None:
+        self.poll(timeout_s, lambda: self._telemetry.snapshot().heartbeat_count > 0)
+        return self.autopilot_info()
+
+    def autopilot_info(self) -> AutopilotInfo | None:
+        s = self._telemetry.snapshot()
+        if s.autopilot is None or s.vehicle_type is None:
+            return None
+        return AutopilotInfo(self.sysid, s.autopilot, s.vehicle_type, s.mavlink_version)
+
+    def telemetry(self) -> TelemetrySnapshot:
+        return self._telemetry.snapshot()
+
+    # --- sending ----------------------------------------------------------------------
+
+    def _mav(self) -> Any:
+        if self._conn is None:
+            raise ConnectionError("not connected")
+        return self._conn.mav
+
+    def _send_command_long(
+        self, command: int, params: tuple[float, ...], confirmation: int
+    ) -> None:
+        self._mav().command_long_send(self.sysid, 1, command, confirmation, *params)
+
+    def _command(self, command: int, *params: float) -> Future[CommandResult]:
+        return self._commands.submit(command, params, time.monotonic())
+
+    def send_heartbeat(self) -> None:
+        self._mav().heartbeat_send(
+            MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE
+        )
+
+    def send_attitude(self, cmd: AttitudeCommand) -> None:
+        q = [float(x) for x in cmd.q_frd_to_ned]
+        self._mav().set_attitude_target_send(
+            int(cmd.time_boot_ms) & 0xFFFFFFFF,
+            self.sysid,
+            1,
+            ATTITUDE_TYPE_MASK,
+            q,
+            0.0,
+            0.0,
+            0.0,
+            float(cmd.thrust),
+        )
+        self.setpoints_sent += 1
+
+    def request_streams(self, rates_hz: dict[int, float]) -> None:
+        """SET_MESSAGE_INTERVAL per message (not ACK-tracked: the runtime watches the
+        streams arrive), and REQUEST_DATA_STREAM groups for firmware without it."""
+        mav = self._mav()
+        for msgid, hz in rates_hz.items():
+            interval_us = round(1e6 / hz) if hz > 0.0 else -1
+            mav.command_long_send(
+                self.sysid, 1, MAV_CMD_SET_MESSAGE_INTERVAL, 0, msgid, interval_us, 0, 0, 0, 0, 0
+            )
+        for stream_id, hz in ARDUPILOT_DATA_STREAMS_HZ.items():
+            mav.request_data_stream_send(self.sysid, 1, stream_id, hz, 1)
+
+    def request_message(self, msgid: int) -> Future[CommandResult]:
+        return self._command(MAV_CMD_REQUEST_MESSAGE, float(msgid))
+
+    def arm(self) -> Future[CommandResult]:
+        return self._command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+
+    def disarm(self, force: bool = False) -> Future[CommandResult]:
+        return self._command(
+            MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_DISARM_MAGIC if force else 0.0
+        )
+
+    def set_mode(self, custom_mode: int) -> Future[CommandResult]:
+        armed = self._telemetry.snapshot().armed
+        return self._command(MAV_CMD_DO_SET_MODE, *self.profile.set_mode_params(custom_mode, armed))
+
+    def set_offboard(self) -> Future[CommandResult]:
+        return self.set_mode(self.profile.offboard_mode)
+
+    def hold(self) -> Future[CommandResult]:
+        return self.set_mode(self.profile.hold_mode)
+
+    def land(self) -> Future[CommandResult]:
+        return self.set_mode(self.profile.land_mode)
+
+    # --- parameters -------------------------------------------------------------------
+
+    def _decode(self, raw: float, ptype: int) -> float:
+        if ptype == MAV_PARAM_TYPE_INT32 and self.profile.name == "px4":
+            return float(struct.unpack("<i", struct.pack("<f", raw))[0])
+        return raw
+
+    def _encode(self, value: float, ptype: int) -> float:
+        if ptype == MAV_PARAM_TYPE_INT32 and self.profile.name == "px4":
+            return float(struct.unpack("<f", struct.pack("<i", round(value)))[0])
+        return float(value)
+
+    def _read_raw(self, name: str, timeout_s: float) -> tuple[float, int] | None:
+        self._params.pop(name, None)
+        tries = max(1, int(timeout_s / 0.5))
+        for _ in range(tries):
+            self._mav().param_request_read_send(self.sysid, 1, name.encode("ascii"), -1)
+            self.poll(0.5, lambda: name in self._params)
+            if name in self._params:
+                return self._params[name]
+        return None
+
+    def get_param(self, name: str, timeout_s: float = 3.0) -> float | None:
+        raw = self._read_raw(name, timeout_s)
+        return None if raw is None else self._decode(*raw)
+
+    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> bool:
+        current = self._read_raw(name, timeout_s)
+        if current is None:
+            return False
+        ptype = current[1]
+        encoded = self._encode(value, ptype)
+        tries = max(1, int(timeout_s / 0.5))
+        for _ in range(tries):
+            self._params.pop(name, None)
+            self._mav().param_set_send(self.sysid, 1, name.encode("ascii"), encoded, ptype)
+            self.poll(0.5, lambda: name in self._params)
+            got = self._params.get(name)
+            if got is not None:
+                return abs(self._decode(*got) - value) <= 1e-6 * max(1.0, abs(value))
+        return False

@@ -1,0 +1,252 @@
+"""Telemetry: MAVLink messages -> a snapshot (SI units) -> vehicle state in the mission frame.
+
+- :class:`TelemetrySnapshot` is what any backend fills: WGS84 position, NED velocity,
+  attitude, heartbeat fields, home, landed state, each with the autopilot time
+  (``time_boot_ms``) and the wall time (``time.monotonic()``) it arrived.
+- :class:`MavlinkTelemetry` decodes pymavlink messages into it (GLOBAL_POSITION_INT,
+  ATTITUDE_QUATERNION, ATTITUDE, HEARTBEAT, HOME_POSITION,
+  EXTENDED_SYS_STATE, SYS_STATUS, STATUSTEXT).
+- :func:`state_in_mission_frame` is the one place where the autopilot's position
+  becomes the mission frame: NED [m] about the mission origin (a WGS84 point), through
+  :mod:`uavcore.geo` (exact, via ECEF). Vehicles with different homes therefore share
+  one frame, which LOCAL_POSITION_NED (relative to each vehicle's own home) cannot give.
+
+Velocity comes from GLOBAL_POSITION_INT (cm/s NED, the same sample as the position;
+its axes differ from the mission frame's only by the tangent-plane rotation between
+the vehicle and the origin, under 1e-4 rad per km apart). LOCAL_POSITION_NED is not
+used: it is relative to each vehicle's own home and arrives at a lower rate (30 Hz).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from uavcore.geo import NedFrame
+from uavcore.rotation import FloatArray, euler_zyx_from_quat, quat_from_euler_zyx
+
+MAV_AUTOPILOT_INVALID = 8
+MAV_TYPE_GCS = 6
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+LANDED_STATE_NAMES = {0: "undefined", 1: "on_ground", 2: "in_air", 3: "takeoff", 4: "landing"}
+
+
+@dataclass(frozen=True)
+class TelemetrySnapshot:
+    """The newest telemetry of one vehicle. ``None``: not received yet.
+
+    Attributes:
+        time_boot_ms: newest autopilot time seen in any message [ms].
+        wall_rx_s: monotonic wall time of the newest message [s].
+        lat_deg, lon_deg, alt_amsl_m: GLOBAL_POSITION_INT position [deg, deg, m AMSL].
+        relative_alt_m: GLOBAL_POSITION_INT height above home [m].
+        vel_ned_m_s: velocity NED [m/s].
+        position_time_boot_ms: autopilot time of that position [ms].
+        position_wall_s: monotonic wall time the position arrived [s].
+        q_frd_to_ned: attitude [w, x, y, z] (ATTITUDE_QUATERNION, else ATTITUDE).
+        autopilot, vehicle_type, base_mode, custom_mode, system_status: autopilot HEARTBEAT.
+        heartbeat_wall_s: monotonic wall time of the newest autopilot HEARTBEAT [s].
+        heartbeat_count: autopilot HEARTBEATs received.
+        mavlink_version: 1 or 2 (wire version of the autopilot's heartbeat).
+        home_lat_deg, home_lon_deg, home_alt_amsl_m: HOME_POSITION [deg, deg, m].
+        landed_state: EXTENDED_SYS_STATE landed_state (1 on ground, 2 in air, 3 take-off,
+            4 landing).
+        sensors_health: SYS_STATUS onboard_control_sensors_health bits.
+        statustexts: (time_boot_ms, severity, text) of the autopilot, newest last.
+        statustext_count: STATUSTEXTs received in all (``statustexts`` keeps the newest).
+    """
+
+    time_boot_ms: int | None = None
+    wall_rx_s: float | None = None
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    alt_amsl_m: float | None = None
+    relative_alt_m: float | None = None
+    vel_ned_m_s: tuple[float, float, float] | None = None
+    position_time_boot_ms: int | None = None
+    position_wall_s: float | None = None
+    q_frd_to_ned: tuple[float, float, float, float] | None = None
+    autopilot: int | None = None
+    vehicle_type: int | None = None
+    base_mode: int | None = None
+    custom_mode: int | None = None
+    system_status: int | None = None
+    heartbeat_wall_s: float | None = None
+    heartbeat_count: int = 0
+    mavlink_version: int = 2
+    home_lat_deg: float | None = None
+    home_lon_deg: float | None = None
+    home_alt_amsl_m: float | None = None
+    landed_state: int | None = None
+    sensors_health: int | None = None
+    statustexts: tuple[tuple[int, int, str], ...] = ()
+    statustext_count: int = 0
+
+    @property
+    def armed(self) -> bool:
+        """HEARTBEAT base_mode armed bit (False before the first heartbeat)."""
+        return bool((self.base_mode or 0) & MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def has_position(self) -> bool:
+        return self.lat_deg is not None and self.vel_ned_m_s is not None
+
+    @property
+    def has_home(self) -> bool:
+        return self.home_lat_deg is not None
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """Vehicle state in the mission frame (NED about the mission origin).
+
+    Attributes:
+        pos_ned_m: position [m].
+        vel_ned_m_s: velocity [m/s].
+        q_frd_to_ned: attitude [w, x, y, z] (level, yaw 0 when not received yet).
+        euler_rad: (roll, pitch, yaw) Z-Y-X [rad].
+        time_boot_ms: autopilot time of the position sample [ms].
+    """
+
+    pos_ned_m: FloatArray
+    vel_ned_m_s: FloatArray
+    q_frd_to_ned: FloatArray
+    euler_rad: FloatArray
+    time_boot_ms: int
+
+
+def state_in_mission_frame(snap: TelemetrySnapshot, frame: NedFrame) -> VehicleState | None:
+    """The vehicle's state in ``frame`` (the mission frame), or None without a position."""
+    if (
+        snap.lat_deg is None
+        or snap.lon_deg is None
+        or snap.alt_amsl_m is None
+        or snap.vel_ned_m_s is None
+    ):
+        return None
+    pos = np.array(frame.ned(snap.lat_deg, snap.lon_deg, snap.alt_amsl_m), dtype=float)
+    q = np.array(snap.q_frd_to_ned if snap.q_frd_to_ned is not None else (1.0, 0.0, 0.0, 0.0))
+    return VehicleState(
+        pos_ned_m=pos,
+        vel_ned_m_s=np.array(snap.vel_ned_m_s, dtype=float),
+        q_frd_to_ned=q,
+        euler_rad=euler_zyx_from_quat(q),
+        time_boot_ms=int(snap.position_time_boot_ms or 0),
+    )
+
+
+@dataclass
+class MavlinkTelemetry:
+    """Decodes pymavlink messages of one autopilot (sysid, component 1) into a snapshot.
+
+    Args:
+        sysid: the vehicle's system id; messages from other systems are ignored.
+        max_texts: how many STATUSTEXTs to keep.
+    """
+
+    sysid: int
+    max_texts: int = 50
+    _s: TelemetrySnapshot = field(default_factory=TelemetrySnapshot)
+    _have_quaternion: bool = False
+
+    def snapshot(self) -> TelemetrySnapshot:
+        """The newest telemetry (immutable)."""
+        return self._s
+
+    def _set(self, **kw: Any) -> None:
+        self._s = dataclasses.replace(self._s, **kw)
+
+    def update(self, msg: Any, wall_s: float) -> bool:
+        """Take one message received at monotonic ``wall_s`` [s]; True if it was ours."""
+        if msg.get_srcSystem() != self.sysid or msg.get_srcComponent() != 1:
+            return False
+        name = msg.get_type()
+        stamp = getattr(msg, "time_boot_ms", None)
+        newest = self._s.time_boot_ms
+        if stamp is not None and (newest is None or stamp > newest):
+            newest = int(stamp)
+        self._set(time_boot_ms=newest, wall_rx_s=wall_s)
+        handler = _HANDLERS.get(name)
+        if handler is not None:
+            handler(self, msg, wall_s)
+        return True
+
+    # --- per message ----------------------------------------------------------------------
+
+    def _heartbeat(self, m: Any, wall_s: float) -> None:
+        if m.type in (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER) or (
+            m.autopilot == MAV_AUTOPILOT_INVALID
+        ):
+            return
+        self._set(
+            autopilot=int(m.autopilot),
+            vehicle_type=int(m.type),
+            base_mode=int(m.base_mode),
+            custom_mode=int(m.custom_mode),
+            system_status=int(m.system_status),
+            heartbeat_wall_s=wall_s,
+            heartbeat_count=self._s.heartbeat_count + 1,
+            mavlink_version=1 if bytes(m.get_msgbuf()[:1]) == b"\xfe" else 2,
+        )
+
+    def _global_position(self, m: Any, wall_s: float) -> None:
+        vel = (m.vx / 100.0, m.vy / 100.0, m.vz / 100.0)
+        self._set(
+            lat_deg=m.lat * 1e-7,
+            lon_deg=m.lon * 1e-7,
+            alt_amsl_m=m.alt / 1000.0,
+            relative_alt_m=m.relative_alt / 1000.0,
+            vel_ned_m_s=vel,
+            position_time_boot_ms=int(m.time_boot_ms),
+            position_wall_s=wall_s,
+        )
+
+    def _attitude_quaternion(self, m: Any, wall_s: float) -> None:
+        q = (float(m.q1), float(m.q2), float(m.q3), float(m.q4))
+        n = math.sqrt(sum(x * x for x in q))
+        if math.isfinite(n) and n > 0.5:
+            self._have_quaternion = True
+            self._set(q_frd_to_ned=(q[0] / n, q[1] / n, q[2] / n, q[3] / n))
+
+    def _attitude(self, m: Any, wall_s: float) -> None:
+        if self._have_quaternion:
+            return  # ATTITUDE_QUATERNION is arriving: it is the source
+        q = quat_from_euler_zyx(float(m.roll), float(m.pitch), float(m.yaw))
+        self._set(q_frd_to_ned=(float(q[0]), float(q[1]), float(q[2]), float(q[3])))
+
+    def _home(self, m: Any, wall_s: float) -> None:
+        self._set(
+            home_lat_deg=m.latitude * 1e-7,
+            home_lon_deg=m.longitude * 1e-7,
+            home_alt_amsl_m=m.altitude / 1000.0,
+        )
+
+    def _ext_state(self, m: Any, wall_s: float) -> None:
+        self._set(landed_state=int(m.landed_state))
+
+    def _sys_status(self, m: Any, wall_s: float) -> None:
+        self._set(sensors_health=int(m.onboard_control_sensors_health))
+
+    def _statustext(self, m: Any, wall_s: float) -> None:
+        text = m.text if isinstance(m.text, str) else bytes(m.text).decode("utf-8", "replace")
+        texts = (*self._s.statustexts, (int(self._s.time_boot_ms or 0), int(m.severity), text))
+        self._set(
+            statustexts=texts[-self.max_texts :], statustext_count=self._s.statustext_count + 1
+        )
+
+
+_HANDLERS = {
+    "HEARTBEAT": MavlinkTelemetry._heartbeat,
+    "GLOBAL_POSITION_INT": MavlinkTelemetry._global_position,
+    "ATTITUDE_QUATERNION": MavlinkTelemetry._attitude_quaternion,
+    "ATTITUDE": MavlinkTelemetry._attitude,
+    "HOME_POSITION": MavlinkTelemetry._home,
+    "EXTENDED_SYS_STATE": MavlinkTelemetry._ext_state,
+    "SYS_STATUS": MavlinkTelemetry._sys_status,
+    "STATUSTEXT": MavlinkTelemetry._statustext,
+}
