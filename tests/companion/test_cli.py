@@ -14,10 +14,23 @@ from .helpers import fleet_toml, write
 
 
 def test_tune_still_parses() -> None:
-    args = build_parser().parse_args(
-        ["tune", "--airframe", "os4_plus", "--axis", "z", "--out", "x"]
-    )
+    argv = ["tune", "--airframe", "os4_plus", "--axis", "z", "--out", "x"]
+    args = build_parser(argv).parse_args(argv)
     assert args.command == "tune" and args.config is None
+
+
+def test_a_flight_does_not_import_the_tuner() -> None:
+    """The flight parser never loads the tuner (scipy, numba, the simulator): ~90 MB less RSS."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from companion.cli import build_parser; "
+        "build_parser(['--config', 'f.toml']).parse_args(['--config', 'f.toml']); "
+        "print(any(m in sys.modules for m in ('companion.control.tuning', 'numba', 'scipy')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.stdout.strip() == "False", out.stderr
 
 
 def test_config_and_check_parse() -> None:
