@@ -68,6 +68,20 @@ def parse_url(url: str) -> ConnectionUrl:
     raise ValueError(f"expected {URL_FORMS}")
 
 
+def mavsdk_url(url: str, baud: int = 921600) -> str:
+    """The MAVSDK 4 form of a config URL (pymavlink form, see :data:`URL_FORMS`).
+
+    ``udpin:H:P`` -> ``udpin://H:P``, ``udpout:H:P`` -> ``udpout://H:P``, ``tcp:H:P`` ->
+    ``tcpout://H:P`` (MAVSDK's ``tcp://`` is deprecated), a serial device ``/dev/ttyX``
+    -> ``serial:///dev/ttyX:BAUD`` (``COMn`` -> ``serial://COMn:BAUD``). ValueError if bad.
+    """
+    u = parse_url(url)
+    if u.kind == "serial":
+        return f"serial://{u.device}:{baud}"
+    scheme = "tcpout" if u.kind == "tcp" else u.kind
+    return f"{scheme}://{u.host}:{u.port}"
+
+
 @dataclass(frozen=True)
 class VehicleSpec:
     """``[vehicle]``."""
@@ -95,12 +109,21 @@ class AutopilotSpec:
         default=921600, metadata=spec(doc="serial baud rate (serial URLs)", unit="bit/s",
                                       ge=9600, le=3_000_000)
     )  # fmt: skip
+    backend: Literal["pymavlink", "mavsdk"] = field(
+        default="pymavlink",
+        metadata=spec(doc="link backend: pymavlink (every profile) or mavsdk (px4 only)"),
+    )
 
     def __post_init__(self) -> None:
         try:
             parse_url(self.url)
         except ValueError as exc:
             raise ValueError(f"url: {exc}") from None
+        if self.backend == "mavsdk" and self.profile != "px4":
+            raise ValueError(
+                "backend: 'mavsdk' flies through MAVSDK's Offboard plugin, PX4 only; "
+                f"use backend = 'pymavlink' with profile '{self.profile}'"
+            )
 
 
 @dataclass(frozen=True)
@@ -273,6 +296,11 @@ class FleetConfig:
     def __post_init__(self) -> None:
         if self.failsafe.telemetry_stale_s < 3.0 / self.control.rate_hz:
             raise ValueError("failsafe.telemetry_stale_s: must be at least 3 loop periods")
+        if self.autopilot.backend == "mavsdk" and self.control.clock != "wall":
+            raise ValueError(
+                "control.clock: backend 'mavsdk' needs clock = 'wall' (MAVSDK resends "
+                "setpoints and times out on the wall clock; no speed-up, no lockstep)"
+            )
 
 
 @dataclass(frozen=True)

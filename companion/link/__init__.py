@@ -5,7 +5,8 @@
 - :mod:`.profiles`: PX4 and ArduCopter differences (modes, sequence, thrust meaning).
 - :mod:`.telemetry`: messages -> :class:`TelemetrySnapshot` -> state in the mission frame.
 - :mod:`.commands`: COMMAND_LONG ACK matching and resends.
-- :mod:`.pymavlink_link`: the pymavlink backend (a MAVSDK one is planned).
+- :mod:`.pymavlink_link`: the pymavlink backend (default, every profile).
+- :mod:`.mavsdk_link`: the MAVSDK backend (PX4 profile, Offboard plugin; real time only).
 """
 
 from companion.link.api import AttitudeCommand, AutopilotInfo, AutopilotLink, CommandResult

@@ -1,10 +1,10 @@
 """The autopilot link interface: what the runtime needs from a MAVLink backend.
 
-One backend exists today (:mod:`companion.link.pymavlink_link`); a MAVSDK backend (PX4
-profile, Offboard plugin) is meant to implement the same :class:`AutopilotLink`
-protocol. The method names follow MAVSDK's plugins where they exist
-(``arm``/``disarm``/``hold``/``land`` of Action, ``set_attitude`` of Offboard,
-``get_param_float``/``set_param_float`` of Param), so a MAVSDK backend is a thin shim.
+Two backends implement the :class:`AutopilotLink` protocol:
+:mod:`companion.link.pymavlink_link` (default, every profile) and
+:mod:`companion.link.mavsdk_link` (PX4 profile, through MAVSDK's Offboard plugin). The method
+names follow MAVSDK's plugins where they exist (``arm``/``disarm``/``hold``/``land`` of
+Action, ``set_attitude`` of Offboard, ``get_param_float``/``set_param_float`` of Param).
 
 Design rules of the interface:
 

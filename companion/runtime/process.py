@@ -20,8 +20,9 @@ import traceback
 from pathlib import Path
 from types import FrameType
 
-from companion.config import LoadedConfig, load_config, parse_url
+from companion.config import LoadedConfig, load_config, mavsdk_url, parse_url
 from companion.link.api import AttitudeCommand
+from companion.link.mavsdk_link import MavsdkLink
 from companion.link.profiles import PROFILES, autopilot_name
 from companion.link.pymavlink_link import PymavlinkLink
 from companion.link.telemetry import TelemetrySnapshot, VehicleState, state_in_mission_frame
@@ -39,7 +40,7 @@ GUARD_TILT_MARGIN_RAD = 0.09
 
 def _connect_and_identify(
     cfg: LoadedConfig,
-    link: PymavlinkLink,
+    link: PymavlinkLink | MavsdkLink,
     logs: RunLogs,
     monitor: FailsafeMonitor,
     ticker: Ticker,
@@ -147,17 +148,30 @@ def run_flight(config_path: str | Path, check: bool = False, run_dir: Path | Non
     period_s = 1.0 / spec.control.rate_hz
     logs.info.update(
         config=str(cfg.path), profile=profile.name, url=spec.autopilot.url,
+        backend=spec.autopilot.backend,
         clock=spec.control.clock, lockstep=spec.control.lockstep, rate_hz=spec.control.rate_hz,
         mission=str(cfg.mission_path), run_dir=str(run_dir), check=check,
     )  # fmt: skip
-    link = PymavlinkLink(
-        spec.autopilot.url,
-        spec.vehicle.sysid,
-        profile,
-        baud=spec.autopilot.baud,
-        compid=spec.vehicle.compid,
-        tlog_path=logs.tlog_path,
-    )
+    link: PymavlinkLink | MavsdkLink
+    if spec.autopilot.backend == "mavsdk":  # no tlog: mavlink_in.jsonl (incoming) instead
+        link = MavsdkLink(
+            mavsdk_url(spec.autopilot.url, spec.autopilot.baud),
+            spec.vehicle.sysid,
+            profile,
+            compid=spec.vehicle.compid,
+            log_dir=run_dir,
+        )
+        link_log = "mavlink_in.jsonl"
+    else:
+        link = PymavlinkLink(
+            spec.autopilot.url,
+            spec.vehicle.sysid,
+            profile,
+            baud=spec.autopilot.baud,
+            compid=spec.vehicle.compid,
+            tlog_path=logs.tlog_path,
+        )
+        link_log = "mavlink.tlog"
     monitor = FailsafeMonitor(profile, spec.failsafe.telemetry_stale_s)
     frame = NedFrame(cfg.mission.origin.geo())
 
@@ -224,7 +238,7 @@ def run_flight(config_path: str | Path, check: bool = False, run_dir: Path | Non
             logs.info["check_report"] = seq.check_report
         link.close()
         summary = logs.write_summary(int(code), reason, t_end)
-        logs.event(None, f"logs: {run_dir} ({summary.name}, loop.csv, mavlink.tlog)")
+        logs.event(None, f"logs: {run_dir} ({summary.name}, loop.csv, {link_log})")
         logs.close()
     sys.stdout.flush()
     return int(code)
