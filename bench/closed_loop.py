@@ -12,8 +12,6 @@ Prints, for each shipped airframe:
 
 from __future__ import annotations
 
-import os
-import platform
 import statistics
 import sys
 import time
@@ -24,6 +22,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from _common import machine_line  # noqa: E402
 
 from companion.control import attitude as att  # noqa: E402
 from companion.control import position as pos  # noqa: E402
@@ -36,16 +36,6 @@ from uavcore.airframe import load_airframe  # noqa: E402
 from uavcore.rotation import quat_from_euler_zyx  # noqa: E402
 
 AIRFRAMES = ("os4_plus", "x500_quadx")
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown cpu"
 
 
 def _per_call_us(fn: Callable[[], object], repeats: int = 7, min_time_s: float = 0.2) -> float:
@@ -104,10 +94,7 @@ def _row(name: str) -> str:
 
 
 def main() -> int:
-    print(
-        f"machine: {_cpu()}, {os.cpu_count()} logical cores; python {platform.python_version()}, "
-        f"numpy {np.__version__}"
-    )
+    print(f"machine: {machine_line()}")
     print("closed loop: physics 1 kHz RK4, attitude 250 Hz, position 50 Hz, paper leader reference")
     print()
     header = (

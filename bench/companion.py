@@ -30,9 +30,6 @@ from __future__ import annotations
 import itertools
 import json
 import os
-import platform
-import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -47,6 +44,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _common import machine_line, stop, wait_bound  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from tests.sitl.conftest import free_port_offset  # noqa: E402
@@ -86,16 +84,6 @@ duration_s = {hover_s:.1f}
 descent_speed_m_s = 0.5
 handover_height_m = 1.0
 """
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown cpu"
 
 
 def _toml_value(v: Any) -> str:
@@ -150,35 +138,6 @@ def rss_mb(pid: int) -> float:
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024.0
     return float("nan")
-
-
-def wait_bound(port: int, proc: subprocess.Popen[bytes], timeout_s: float = 20.0) -> None:
-    """Until ``proc`` has bound UDP ``port`` on loopback (bounded)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"sitl-sim exited with {proc.returncode}")
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                return
-        time.sleep(0.05)
-    raise RuntimeError(f"sitl-sim did not bind {port} within {timeout_s} s")
-
-
-def stop(
-    proc: subprocess.Popen[Any] | None, sig: int = signal.SIGTERM, wait_s: float = 10.0
-) -> None:
-    """Signal one process we started (by its PID), wait bounded, then kill it."""
-    if proc is None or proc.poll() is not None:
-        return
-    proc.send_signal(sig)
-    try:
-        proc.wait(timeout=wait_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(timeout=5)
 
 
 @dataclass
@@ -350,14 +309,7 @@ def run_rate(rate_hz: int) -> Result:
 
 def main() -> int:
     t_start = time.monotonic()
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = os.cpu_count() or 0
-    print(
-        f"machine: {_cpu_model()}, {os.cpu_count()} logical cores ({usable} usable); "
-        f"{platform.system()} {platform.release()}; python {platform.python_version()}"
-    )
+    print(f"machine: {machine_line()}")
     print(
         "companion: PX4 persona sitl-sim (real time, 1 vehicle, API link only), clock wall, "
         f"steady hover at 3 m; window {WINDOW_S:.0f} s from {WARMUP_S:.0f} s into the mission"

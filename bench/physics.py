@@ -16,8 +16,6 @@ of REPEATS timed runs of about REPEAT_S each, after the numba JIT warm-up.
 from __future__ import annotations
 
 import importlib.metadata
-import os
-import platform
 import statistics
 import sys
 import time
@@ -25,6 +23,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from _common import machine_line
 
 from sitl_sim.physics.mixer import Mixer
 from sitl_sim.physics.world import World
@@ -44,29 +43,6 @@ TARGET_N1 = 10.0
 """ours / RotorPy, steps per second, one vehicle"""
 TARGET_N100 = 300.0
 """ours / RotorPy, vehicle-steps per second, 100 vehicles"""
-
-
-def machine_line() -> str:
-    """CPU model, core count and library versions."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        usable = os.cpu_count() or 0
-    import numba
-
-    return (
-        f"{cpu}, {os.cpu_count()} logical cores ({usable} usable); "
-        f"{platform.system()} {platform.release()}; python {platform.python_version()}, "
-        f"numpy {np.__version__}, numba {numba.__version__}"
-    )
 
 
 def time_rate(fn: Callable[[int], None], units_per_call: int) -> tuple[float, float]:
@@ -156,7 +132,9 @@ def bench_rotorpy() -> tuple[str, tuple[float, float]] | None:
 
 def main() -> int:
     t_start = time.perf_counter()
-    print(f"machine: {machine_line()}")
+    import numba
+
+    print(f"machine: {machine_line()}, numba {numba.__version__}")
     print(
         f"physics: World.step, RK4, dt {1e3 * DT_S:g} ms, {AIRFRAME.stem}, trimmed hover; "
         f"median of {REPEATS} repeats of ~{REPEAT_S:g} s\n",

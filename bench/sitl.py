@@ -23,8 +23,6 @@ Prints:
 
 from __future__ import annotations
 
-import os
-import platform
 import re
 import select
 import socket
@@ -38,6 +36,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _common import machine_line, wait_bound  # noqa: E402
+from _common import stop as stop_process  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from tests.sitl.conftest import free_port_offset  # noqa: E402
@@ -54,46 +54,12 @@ SPEEDUP_SIM_S = {1: 40.0, 3: 20.0, 10: 8.0}
 LOCKSTEP_SIM_S = 10.0
 
 
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown cpu"
-
-
 def _start(offset: int, n: int, *args: str, quiet: bool = True) -> subprocess.Popen[str]:
     cmd = [sys.executable, "-m", "sitl_sim.cli", "--vehicles", str(n), "--port-offset", str(offset)]
     cmd += ["--quiet"] if quiet else []
     return subprocess.Popen(
         cmd + list(args), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
-
-
-def _wait_bound(port: int, proc: subprocess.Popen[str], timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"sitl-sim exited: {proc.stdout.read() if proc.stdout else ''}")
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                return
-        time.sleep(0.05)
-    raise RuntimeError(f"sitl-sim did not bind {port}")
-
-
-def _stop(proc: subprocess.Popen[str]) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
 
 
 def bench_speedup(n: int) -> tuple[float, float]:
@@ -128,7 +94,7 @@ def bench_speedup(n: int) -> tuple[float, float]:
     try:
         out, _ = proc.communicate(timeout=120)
     finally:
-        _stop(proc)
+        stop_process(proc)
         stop.set()
         th.join(timeout=2)
         for s in socks:
@@ -147,7 +113,7 @@ def bench_lockstep(n: int) -> tuple[float, float]:
                   "--duration", str(LOCKSTEP_SIM_S))  # fmt: skip
     client = None
     try:
-        _wait_bound(14580 + offset + n - 1, proc)
+        wait_bound(14580 + offset + n - 1, proc)
         client = LockstepClient(links_for(offset, n), climb_and_tilt_script)
         rx0 = client.rx_messages
         t0 = time.monotonic()
@@ -158,7 +124,7 @@ def bench_lockstep(n: int) -> tuple[float, float]:
     finally:
         if client is not None:
             client.close()
-        _stop(proc)
+        stop_process(proc)
 
 
 def bench_latency(steps: int = 60, step_s: float = 0.15) -> list[float]:
@@ -167,7 +133,7 @@ def bench_latency(steps: int = 60, step_s: float = 0.15) -> list[float]:
     proc = _start(offset, 1, "--no-gcs-link")
     link = None
     try:
-        _wait_bound(14580 + offset, proc)
+        wait_bound(14580 + offset, proc)
         link = VehicleLink(14540 + offset, 14580 + offset, 1)
         mav = link.mav
         pwm_mean: list[float | None] = [None]
@@ -222,7 +188,7 @@ def bench_latency(steps: int = 60, step_s: float = 0.15) -> list[float]:
     finally:
         if link is not None:
             link.close()
-        _stop(proc)
+        stop_process(proc)
 
 
 def _pct(xs: list[float], p: float) -> float:
@@ -233,13 +199,7 @@ def _pct(xs: list[float], p: float) -> float:
 
 def main() -> int:
     t_all = time.monotonic()
-    import numpy
-
-    print(
-        f"machine: {_cpu()}, {os.cpu_count()} logical cores "
-        f"({len(os.sched_getaffinity(0))} usable); {platform.system()} {platform.release()}; "
-        f"python {platform.python_version()}, numpy {numpy.__version__}"
-    )
+    print(f"machine: {machine_line()}")
     print("sitl-sim: x500_quadx, PX4 persona, physics 1 kHz, attitude 250 Hz, API link only")
     print()
     print(" clock      vehicles  sim s  real-time factor  msgs/s received  client")
