@@ -1,4 +1,6 @@
-"""Formation geometry: slot shapes, slot assignment and the obstacle detour (pure math).
+"""Formation math (pure): slot shapes, slot assignment, the obstacle detour, the follower
+reference (``follower``), the inter-vehicle separation term (``separation``) and the
+leader-loss rule (``leader_loss``); import those three from their modules.
 
 No I/O, no clocks: numpy/scipy only. Mission frame is NED in metres (``pos_ned_m``); the
 plan view used by the obstacle detour is (north, east) in metres (``*_ne_m``).
