@@ -25,6 +25,7 @@ from companion.link.profiles import ProfileName
 from companion.mission import MissionFile, load_mission
 from uavcore.airframe import Airframe, load_airframe
 from uavcore.schema import ConfigError, load_file, spec
+from uavcore.signing import SigningError, load_key
 
 UrlKind = Literal["udpin", "udpout", "tcp", "serial"]
 
@@ -113,6 +114,11 @@ class AutopilotSpec:
         default="pymavlink",
         metadata=spec(doc="link backend: pymavlink (every profile) or mavsdk (px4 only)"),
     )
+    signing_key_file: str = field(
+        default="",
+        metadata=spec(doc="MAVLink 2 signing key file ('' = unsigned; 64 hex chars or a "
+                      "passphrase, as sitl-sim --signing-key); pymavlink backend only"),
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         try:
@@ -189,7 +195,7 @@ class MissionRefSpec:
 
 @dataclass(frozen=True)
 class FormationSpec:
-    """``[formation]`` (validated only; used by the formation issue)."""
+    """``[formation]``: this vehicle's place in the troop (the shape is in the mission)."""
 
     role: Literal["leader", "follower"] = field(
         default="leader", metadata=spec(doc="leader or follower")
@@ -205,10 +211,17 @@ class FormationSpec:
 
 @dataclass(frozen=True)
 class SwarmSpec:
-    """``[swarm]``: the swarm link (validated only; used by the formation issue)."""
+    """``[swarm]``: the swarm link (docs/swarm.md): UDP to every peer, own sysid, compid 191."""
 
     publish: str = field(default="", metadata=spec(doc="own HOST:PORT ('' = no swarm link)"))
     peers: tuple[str, ...] = field(default=(), metadata=spec(doc="peers' HOST:PORT"))
+    publish_hz: float = field(
+        default=10.0, metadata=spec(doc="state publish rate", unit="Hz", ge=10.0, le=100.0)
+    )
+    signing_key_file: str = field(
+        default="",
+        metadata=spec(doc="MAVLink 2 signing key file for the swarm link ('' = unsigned)"),
+    )
 
     def __post_init__(self) -> None:
         if self.publish:
@@ -317,6 +330,8 @@ class LoadedConfig:
     gains_path: Path
     mission_path: Path
     log_dir: Path
+    autopilot_signing_key: bytes | None = None
+    swarm_signing_key: bytes | None = None
 
 
 def resolve(config_path: Path, value: str) -> Path:
@@ -335,6 +350,16 @@ def _existing(config_path: Path, key: str, value: str) -> Path:
             f"no such file: {p} (relative paths start at the config's folder)",
         )
     return p
+
+
+def _signing_key(config_path: Path, key: str, value: str) -> bytes | None:
+    if not value:
+        return None
+    p = _existing(config_path, key, value)
+    try:
+        return load_key(p)
+    except SigningError as exc:
+        raise ConfigError(config_path, key, value, str(exc)) from None
 
 
 def load_config(path: str | Path) -> LoadedConfig:
@@ -371,4 +396,8 @@ def load_config(path: str | Path) -> LoadedConfig:
         gains_path=gains_path,
         mission_path=mission_path,
         log_dir=resolve(cpath, fc.log.dir),
+        autopilot_signing_key=_signing_key(
+            cpath, "autopilot.signing_key_file", fc.autopilot.signing_key_file
+        ),
+        swarm_signing_key=_signing_key(cpath, "swarm.signing_key_file", fc.swarm.signing_key_file),
     )

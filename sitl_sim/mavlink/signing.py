@@ -28,13 +28,14 @@ here, so disabling needs the current key (PX4 behaviour).
 from __future__ import annotations
 
 import hashlib
-import re
 import time
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from uavcore.signing import SigningError, key_from_text, load_key  # noqa: F401 (re-exported)
 
 SIGNING_EPOCH_UNIX_S = 1_420_070_400
 """2015-01-01T00:00:00Z, the signing timestamp's origin."""
@@ -50,35 +51,6 @@ ALWAYS_UNSIGNED_OK = frozenset(
 )
 SIGNATURE_LEN = 13
 IFLAG_SIGNED = 0x01
-
-_HEX64 = re.compile(r"^[0-9a-fA-F]{64}$")
-
-
-class SigningError(ValueError):
-    """A key file that cannot be used (missing, empty)."""
-
-
-def key_from_text(text: str) -> bytes:
-    """The 32-byte key of a key file's text (64 hex chars, else SHA-256 of the stripped text)."""
-    s = text.strip()
-    if not s:
-        raise SigningError("signing key file is empty")
-    if _HEX64.match(s):
-        return bytes.fromhex(s)
-    return hashlib.sha256(s.encode("utf-8")).digest()
-
-
-def load_key(path: str | Path) -> bytes:
-    """Read a key file (see module doc); SigningError names the file on failure."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise SigningError(f"cannot read signing key file {p}: {e}") from e
-    try:
-        return key_from_text(text)
-    except SigningError as e:
-        raise SigningError(f"{p}: {e}") from e
 
 
 def wall_timestamp() -> int:
