@@ -19,10 +19,28 @@ the file, the dotted key, the value and what is allowed. Later issues add tables
                            hold_after_s
     [reference.hover]      duration_s, offset_m = [n, e, d]
     [landing]   descent_speed_m_s = 0.5, handover_height_m = 1.0, tolerance_m = 0.5
+
+Troop missions (docs/formation.md) add:
+
+.. code-block:: toml
+
+    [formation]   vehicles, shape, spacing_m, frame, custom_offsets_m, start_ne_m,
+                  min_separation_m, separation_margin_m, leader_timeout_s, on_leader_loss,
+                  leader_wait_s, transition_s, approach_speed_m_s, approach_distance_m
+    [[formation.events]]  t_s, shape, spacing_m     (shape changes at mission times)
+    [[obstacle]]  name, north_min_m, north_max_m, east_min_m, east_max_m, height_m
+                  (mission frame, as sitl-sim's world files)
+    [avoidance]   safety_distance_m = 20, margin_m = 2, smooth_s = 2
+
+In a troop mission the reference is flown in the mission frame: its positions are offsets
+from the troop's start point ``(start_ne_m, -takeoff.altitude_m)``, not from each
+vehicle's take-off point, so every member builds the same path (and the same obstacle
+detour) from the file alone.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +56,7 @@ from companion.control.references import (
     Reference,
     WaypointReference,
 )
+from companion.formation.shapes import SHAPES
 from uavcore.geo import GeoPoint
 from uavcore.schema import load_file, spec
 
@@ -227,6 +246,133 @@ class LandingSpec:
 
 
 @dataclass(frozen=True)
+class FormationEventSpec:
+    """One ``[[formation.events]]`` entry: change shape at a mission time."""
+
+    t_s: float = field(metadata=spec(doc="mission time of the change", unit="s", ge=0.0))
+    shape: str = field(metadata=spec(doc=f"new shape: one of {', '.join(SHAPES)}"))
+    spacing_m: float = field(
+        default=0.0, metadata=spec(doc="new spacing (0 = keep)", unit="m", ge=0.0, le=500.0)
+    )
+
+    def __post_init__(self) -> None:
+        if self.shape not in SHAPES:
+            raise ValueError(f"shape: '{self.shape}' is not one of {', '.join(SHAPES)}")
+
+
+@dataclass(frozen=True)
+class TroopSpec:
+    """``[formation]``: the troop's shape and rules (docs/formation.md)."""
+
+    vehicles: int = field(metadata=spec(doc="number of troop members", ge=1, le=64))
+    shape: str = field(default="paper", metadata=spec(doc=f"one of {', '.join(SHAPES)}"))
+    spacing_m: float = field(
+        default=10.0, metadata=spec(doc="slot spacing", unit="m", gt=0.0, le=500.0)
+    )
+    frame: Literal["mission", "heading"] = field(
+        default="mission", metadata=spec(doc="offsets fixed in NED or turning with the leader")
+    )
+    custom_offsets_m: tuple[tuple[float, ...], ...] = field(
+        default=(), metadata=spec(doc="slot offsets [forward, right, down] for shape custom",
+                                  unit="m"),
+    )  # fmt: skip
+    start_ne_m: tuple[float, ...] = field(
+        default=(0.0, 0.0),
+        metadata=spec(doc="the troop path starts above this point", unit="m", length=2),
+    )
+    min_separation_m: float = field(
+        default=10.0, metadata=spec(doc="protected region between members", unit="m", gt=0.0)
+    )
+    separation_margin_m: float = field(
+        default=3.0,
+        metadata=spec(doc="the separation term acts from min_separation_m + this", unit="m",
+                      gt=0.0, le=50.0),
+    )  # fmt: skip
+    leader_timeout_s: float = field(
+        default=1.0, metadata=spec(doc="leader state older than this: leader lost", unit="s",
+                                   gt=0.0, le=60.0),
+    )  # fmt: skip
+    on_leader_loss: Literal["hold", "land", "promote"] = field(
+        default="promote", metadata=spec(doc="followers hold, land, or promote the next slot")
+    )
+    leader_wait_s: float = field(
+        default=60.0,
+        metadata=spec(doc="a follower waits this long for the leader to start", unit="s",
+                      gt=0.0),
+    )  # fmt: skip
+    transition_s: float = field(
+        default=8.0, metadata=spec(doc="duration of a shape change", unit="s", gt=0.0, le=120.0)
+    )
+    approach_speed_m_s: float = field(
+        default=2.0,
+        metadata=spec(doc="speed towards the slot when far from it", unit="m/s", gt=0.0,
+                      le=10.0),
+    )  # fmt: skip
+    approach_distance_m: float = field(
+        default=2.0,
+        metadata=spec(doc="farther than this from the slot: approach mode", unit="m", gt=0.0),
+    )
+    events: tuple[FormationEventSpec, ...] = field(
+        default=(), metadata=spec(doc="shape changes at mission times")
+    )
+
+    def __post_init__(self) -> None:
+        if self.shape not in SHAPES:
+            raise ValueError(f"shape: '{self.shape}' is not one of {', '.join(SHAPES)}")
+        uses_custom = self.shape == "custom" or any(e.shape == "custom" for e in self.events)
+        if uses_custom and len(self.custom_offsets_m) != self.vehicles:
+            raise ValueError(
+                f"custom_offsets_m: shape 'custom' needs {self.vehicles} offsets (one per "
+                f"vehicle, the first [0, 0, 0]), got {len(self.custom_offsets_m)}"
+            )
+        times = [e.t_s for e in self.events]
+        if times != sorted(times):
+            raise ValueError("events: must be in time order")
+        for a, b in itertools.pairwise(times):
+            if b - a < self.transition_s:
+                raise ValueError(
+                    f"events: changes at {a:g} s and {b:g} s are closer than "
+                    f"transition_s = {self.transition_s:g} s"
+                )
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """One ``[[obstacle]]``: a plan-view rectangle (mission frame) up to ``height_m``."""
+
+    north_min_m: float = field(metadata=spec(doc="south edge (north coordinate)", unit="m"))
+    north_max_m: float = field(metadata=spec(doc="north edge", unit="m"))
+    east_min_m: float = field(metadata=spec(doc="west edge (east coordinate)", unit="m"))
+    east_max_m: float = field(metadata=spec(doc="east edge", unit="m"))
+    height_m: float = field(default=1.0e4, metadata=spec(doc="top above ground", unit="m", gt=0))
+    name: str = field(default="", metadata=spec(doc="label for logs and plots"))
+
+    def __post_init__(self) -> None:
+        if not self.north_min_m < self.north_max_m:
+            raise ValueError("north_max_m: must be above north_min_m")
+        if not self.east_min_m < self.east_max_m:
+            raise ValueError("east_max_m: must be above east_min_m")
+
+
+@dataclass(frozen=True)
+class AvoidanceSpec:
+    """``[avoidance]``: the safety region and the bypass (paper Section IV-B)."""
+
+    safety_distance_m: float = field(
+        default=20.0, metadata=spec(doc="clearance kept from every obstacle by every member",
+                                    unit="m", ge=0.0, le=500.0),
+    )  # fmt: skip
+    margin_m: float = field(
+        default=2.0, metadata=spec(doc="added to the detour radius for tracking errors",
+                                   unit="m", ge=0.0, le=100.0),
+    )  # fmt: skip
+    smooth_s: float = field(
+        default=2.0, metadata=spec(doc="rounding of the bypass corners", unit="s", ge=0.0,
+                                   le=20.0),
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
 class MissionFile:
     """A complete mission file."""
 
@@ -235,6 +381,11 @@ class MissionFile:
     takeoff: TakeoffSpec
     reference: ReferenceSpec
     landing: LandingSpec = field(default_factory=LandingSpec)
+    formation: TroopSpec | None = field(default=None, metadata=spec(doc="troop missions"))
+    obstacle: tuple[ObstacleSpec, ...] = field(
+        default=(), metadata=spec(doc="obstacles (need a [formation] table)")
+    )
+    avoidance: AvoidanceSpec = field(default_factory=AvoidanceSpec)
 
     def __post_init__(self) -> None:
         if self.landing.handover_height_m >= self.takeoff.altitude_m:
@@ -242,11 +393,33 @@ class MissionFile:
                 f"landing.handover_height_m: must be below takeoff.altitude_m "
                 f"({self.takeoff.altitude_m} m)"
             )
+        if self.obstacle and self.formation is None:
+            raise ValueError(
+                "obstacle: obstacles need a [formation] table (the troop path is flown in "
+                "the mission frame; a single vehicle is a troop of vehicles = 1)"
+            )
+
+    @property
+    def troop_anchor_ned_m(self) -> tuple[float, float, float]:
+        """Start of the troop path [m]: ``(start_ne_m, -takeoff.altitude_m)``."""
+        assert self.formation is not None
+        n, e = self.formation.start_ne_m
+        return (float(n), float(e), -self.takeoff.altitude_m)
 
 
 def load_mission(path: str | Path) -> MissionFile:
-    """Load and validate a mission file; raises :class:`uavcore.schema.ConfigError`."""
-    return load_file(MissionFile, path)
+    """Load and validate a mission file; raises :class:`uavcore.schema.ConfigError`.
+
+    A troop mission is also planned (:func:`companion.formation.plan.troop_plan`): shapes
+    inside the protected region, obstacles over the start or the goal, and obstacles with
+    no way between them are rejected here, before any vehicle takes off.
+    """
+    m = load_file(MissionFile, path)
+    if m.formation is not None:
+        from companion.formation.plan import troop_plan  # the planner imports this module
+
+        troop_plan(m, source=path)
+    return m
 
 
 def build_reference(

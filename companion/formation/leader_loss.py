@@ -19,6 +19,10 @@ from __future__ import annotations
 import enum
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
+
+M = TypeVar("M", int, str)
+"""A member id: an int (member index) or a str."""
 
 
 class LeaderLossAction(enum.Enum):
@@ -56,8 +60,8 @@ class Decision:
 
 
 def fresh_members(
-    slot_order: Sequence[str], own_id: str, peer_ages_s: Mapping[str, float], timeout_s: float
-) -> list[str]:
+    slot_order: Sequence[M], own_id: M, peer_ages_s: Mapping[M, float], timeout_s: float
+) -> list[M]:
     """Members of ``slot_order`` that are fresh, in slot order.
 
     ``peer_ages_s`` maps member id to the age [s] of its last state (missing = never heard
@@ -79,8 +83,8 @@ def fresh_members(
 
 
 def elect_leader(
-    slot_order: Sequence[str], own_id: str, peer_ages_s: Mapping[str, float], timeout_s: float
-) -> str | None:
+    slot_order: Sequence[M], own_id: M, peer_ages_s: Mapping[M, float], timeout_s: float
+) -> M | None:
     """The lowest-slot fresh member (see :func:`fresh_members`), or None if none is fresh.
 
     Returns ``own_id``'s slot at worst when ``own_id`` is in ``slot_order``.

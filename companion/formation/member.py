@@ -1,0 +1,452 @@
+"""One troop member's formation logic (pure): what to fly this tick, from what it knows.
+
+Each member runs a :class:`TroopMember` with the same :class:`~companion.formation.plan.TroopPlan`
+(built from the shared mission file). Inputs per tick: the loop time ``t_s``, the own
+vehicle's state and the latest state of every peer heard on the swarm link
+(:class:`PeerView`, with its age). Output: the position reference for the position law,
+the member's mode, and whether the troop's mission is over. No I/O, no clocks.
+
+Modes (published on the swarm link, ``decision`` field):
+
+- ``WAIT``: a follower in its mission phase before the leader has started the mission:
+  it holds the point where it entered the phase.
+- ``LEAD``: flies the troop path ``P(t)`` plus its own slot offset (zero for slot 0).
+  Mission time runs from the leader's first ``LEAD`` tick. It executes the mission's shape
+  changes (``[[formation.events]]``) and commanded ones (:meth:`TroopMember.request_shape`),
+  announcing each as a new ``(shape, spacing, generation)``.
+- ``FOLLOW``: tracks the leader's state (extrapolated by its velocity over its age) plus
+  the slot offset difference, with the leader's velocity as feed-forward
+  (:func:`~companion.formation.follower.follower_reference`); the leader's acceleration,
+  estimated from its last two samples' velocities, extrapolates the state over its age
+  and feeds the acceleration forward. A follower adopts every new
+  shape generation the leader announces; the new slots are assigned the same way by every
+  member (:func:`~companion.formation.assignment.assign_slots` on the current slot offsets,
+  the leader keeping slot 0), so the troop agrees without more messages.
+- ``HOLD`` / ``LAND``: leader lost with ``on_leader_loss`` hold / land.
+- ``DONE``: the troop's mission is over (the runtime lands).
+
+Leader loss (:mod:`companion.formation.leader_loss`): the leader is the lowest-slot member
+whose state is fresher than ``leader_timeout_s``; members found stale are dropped from
+the election for good (sticky, so a flickering link cannot make leaders alternate).
+``promote``: the elected member leads, flying ``P(t)`` from the lost leader's mission time
+(every member knows the path), the others follow it.
+
+Approach: when the target is farther than ``approach_distance_m`` (L) the reference is
+put L from the vehicle towards the target, with ``approach_speed_m_s`` (ramped over the
+second L) added to the feed-forward velocity, so a member far from its slot closes at a
+bounded speed instead of one huge step. The separation term
+(:mod:`companion.formation.separation`) is added last, against every peer ever heard
+(stale peers at their last position, at rest), so members keep the protected region even
+while out of position or after a peer's companion has stopped.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.control.references import ReferenceSample, min_jerk
+from companion.formation.assignment import assign_slots
+from companion.formation.follower import PeerState, follower_reference
+from companion.formation.leader_loss import LeaderLossAction, elect_leader
+from companion.formation.plan import TroopPlan
+from companion.formation.separation import separation_correction
+from companion.formation.shapes import SHAPES, rotate_offsets_ned_m
+from uavcore.rotation import FloatArray
+
+
+ACC_ESTIMATE_LIMIT_M_S2 = 5.0
+"""Bound of a peer's acceleration estimated from its last two velocities [m/s^2]."""
+ACC_ESTIMATE_MAX_GAP_S = 0.5
+"""Samples farther apart than this [s] give no acceleration estimate (zero)."""
+
+
+class Mode(enum.IntEnum):
+    """A member's mode (module docstring); the int is the swarm link's ``decision``."""
+
+    WAIT = 0
+    LEAD = 1
+    FOLLOW = 2
+    HOLD = 3
+    LAND = 4
+    DONE = 5
+
+
+@dataclass(frozen=True)
+class PeerView:
+    """What a member knows of one peer (from its last swarm sample).
+
+    Attributes:
+        member: the peer's identity (its config slot).
+        pos_ned_m, vel_ned_m_s: state at the sample's time, mission frame [m, m/s].
+        yaw_rad, yaw_rate_rad_s: heading [rad] and its rate [rad/s].
+        age_s: age of the sample now [s].
+        slot: its current formation slot.
+        mode: its :class:`Mode` (int).
+        shape_code, generation, spacing_m: the shape it flies (index into SHAPES),
+            that shape's generation counter and spacing [m].
+        mission_t_s: its mission time at the sample [s] (-1 before the mission).
+    """
+
+    member: int
+    pos_ned_m: FloatArray
+    vel_ned_m_s: FloatArray
+    age_s: float
+    yaw_rad: float = 0.0
+    yaw_rate_rad_s: float = 0.0
+    slot: int = 0
+    mode: int = Mode.WAIT
+    shape_code: int = 0
+    generation: int = 0
+    spacing_m: float = 0.0
+    mission_t_s: float = -1.0
+
+
+@dataclass(frozen=True)
+class OwnState:
+    """The own vehicle: position [m], velocity [m/s] (mission frame NED), yaw [rad]."""
+
+    pos_ned_m: FloatArray
+    vel_ned_m_s: FloatArray
+    yaw_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class MemberOutput:
+    """One tick's result.
+
+    Attributes:
+        reference: position reference for the position law.
+        mode: the member's mode.
+        leader: member id of the leader it follows (itself when leading), None if none.
+        mission_t_s: the troop's mission time as this member sees it [s] (-1 before).
+        finished: the troop mission is over: land.
+        land_now: leader lost with ``on_leader_loss = "land"``: land now.
+        separation_active: the separation term is acting.
+        approaching: the approach mode is on (far from the target).
+        notes: event lines for the log (mode changes, shape changes).
+    """
+
+    reference: ReferenceSample
+    mode: Mode
+    leader: int | None
+    mission_t_s: float
+    finished: bool
+    land_now: bool
+    separation_active: bool
+    approaching: bool
+    notes: tuple[str, ...]
+
+
+@dataclass
+class _Transition:
+    t0_s: float
+    old_m: FloatArray  # (n, 3) offsets per member at the start
+    new_m: FloatArray  # (n, 3) offsets per member at the end
+
+
+class TroopMember:
+    """The formation logic of member ``member`` of ``plan`` (module docstring).
+
+    Args:
+        plan: the troop plan (same for every member).
+        member: this member's identity, its config slot in 0..n-1 (0 = mission leader).
+    """
+
+    def __init__(self, plan: TroopPlan, member: int) -> None:
+        if not 0 <= member < plan.n:
+            raise ValueError(f"member {member} is not in 0..{plan.n - 1}")
+        self.plan = plan
+        self.member = member
+        self.shape = plan.spec.shape
+        self.spacing_m = plan.spec.spacing_m
+        self.generation = 0
+        self.slot_of_member = list(range(plan.n))
+        self._member_off = plan.offsets(self.shape, self.spacing_m).copy()  # per member
+        self._transition: _Transition | None = None
+        self._mode = Mode.WAIT if member != 0 else Mode.LEAD
+        self._t0: float | None = None  # loop time of the first step
+        self._mission_t0: float | None = None  # loop time at mission time 0 (leading)
+        self._mission_t = -1.0
+        self._mission_t_at: float | None = None  # loop time of the last estimate
+        self._hold_ned_m: FloatArray | None = None
+        self._lost: set[int] = set()
+        self._last_seen: dict[int, PeerView] = {}
+        self._next_event = 0
+        self._leader: int | None = 0
+        self._notes: list[str] = []
+        self._acc: dict[int, tuple[float, FloatArray, FloatArray]] = {}  # stamp, vel, acc
+
+    # --- shapes -------------------------------------------------------------------------
+
+    @property
+    def shape_code(self) -> int:
+        return SHAPES.index(self.shape)
+
+    @property
+    def slot(self) -> int:
+        return self.slot_of_member[self.member]
+
+    @property
+    def mode(self) -> Mode:
+        return self._mode
+
+    def _offsets_at(self, t_s: float) -> tuple[FloatArray, FloatArray]:
+        """Per-member offsets (n, 3) [m] and their rates [m/s] at loop time ``t_s``."""
+        tr = self._transition
+        if tr is None:
+            return self._member_off, np.zeros_like(self._member_off)
+        s, ds, _ = min_jerk(t_s - tr.t0_s, self.plan.spec.transition_s)
+        if s >= 1.0:
+            self._member_off = tr.new_m
+            self._transition = None
+            return self._member_off, np.zeros_like(self._member_off)
+        return tr.old_m + s * (tr.new_m - tr.old_m), ds * (tr.new_m - tr.old_m)
+
+    def in_transition(self, t_s: float) -> bool:
+        self._offsets_at(t_s)
+        return self._transition is not None
+
+    def _begin_shape(self, t_s: float, shape: str, spacing_m: float, generation: int) -> None:
+        cur, _ = self._offsets_at(t_s)
+        slots = self.plan.offsets(shape, spacing_m)
+        leader = self._leader if self._leader is not None else self.member
+        a = assign_slots(cur, slots, leader_member=leader)
+        self.slot_of_member = list(a.slot_of_member)
+        new = slots[np.array(a.slot_of_member)]
+        self._transition = _Transition(t_s, cur.copy(), new)
+        old = (self.shape, self.spacing_m)
+        self.shape, self.spacing_m, self.generation = shape, spacing_m, generation
+        self._notes.append(
+            f"formation: {old[0]} ({old[1]:g} m) -> {shape} ({spacing_m:g} m), generation "
+            f"{generation}, own slot {self.slot}, travel {a.total_distance_m:.1f} m in all"
+        )
+
+    def request_shape(self, shape: str, spacing_m: float, t_s: float) -> str | None:
+        """A commanded shape change (``spacing_m`` 0 = keep). None when accepted, else why not."""
+        if self._mode is not Mode.LEAD:
+            return f"member {self.member} is not leading ({self._mode.name.lower()})"
+        spacing = spacing_m or self.spacing_m
+        problem = self.plan.shape_problem(shape, spacing)
+        if problem is not None:
+            return problem
+        if self.in_transition(t_s):
+            return "a shape change is still in progress"
+        self._begin_shape(t_s, shape, spacing, (self.generation + 1) % 65536)
+        return None
+
+    # --- mission time -------------------------------------------------------------------
+
+    def _update_mission_time(self, t_s: float, leader: PeerView | None) -> None:
+        if self._mode is Mode.LEAD and self._mission_t0 is not None:
+            self._mission_t = t_s - self._mission_t0
+        elif leader is not None and leader.mission_t_s >= 0.0:
+            self._mission_t = leader.mission_t_s + leader.age_s
+        elif self._mission_t >= 0.0 and self._mission_t_at is not None:
+            self._mission_t += t_s - self._mission_t_at
+        self._mission_t_at = t_s
+
+    # --- per tick -----------------------------------------------------------------------
+
+    def step(self, t_s: float, own: OwnState, peers: Mapping[int, PeerView]) -> MemberOutput:
+        """This tick's reference and mode (see the module docstring)."""
+        self._notes = []
+        if self._t0 is None:
+            self._t0 = t_s
+            self._hold_ned_m = np.array(own.pos_ned_m, dtype=float)
+        peers = {k: v for k, v in peers.items() if k != self.member and 0 <= k < self.plan.n}
+        self._last_seen.update(peers)
+        for k, view in peers.items():
+            self._estimate_acc(k, t_s - view.age_s, view.vel_ned_m_s)
+        spec = self.plan.spec
+        timeout = spec.leader_timeout_s
+        fresh = {k: v.age_s for k, v in peers.items() if v.age_s < timeout}
+        for k, v in self._last_seen.items():  # heard before, silent now: lost for good
+            if k not in fresh and k not in self._lost:
+                self._lost.add(k)
+                self._notes.append(f"member {k} lost (state {v.age_s:.1f} s old)")
+        order = sorted(range(self.plan.n), key=lambda m: self.slot_of_member[m])
+        slot0 = order[0]
+        waited = t_s - self._t0
+        never = slot0 != self.member and slot0 not in self._last_seen
+        if never and waited > spec.leader_wait_s and slot0 not in self._lost:
+            self._lost.add(slot0)
+            self._notes.append(f"leader member {slot0} never heard in {waited:.0f} s")
+        mode = self._mode
+        leader_id: int | None = slot0
+        if mode in (Mode.HOLD, Mode.LAND, Mode.DONE):
+            leader_id = None  # sticky
+        elif slot0 == self.member:
+            mode = Mode.LEAD
+        elif slot0 in self._lost:
+            action = LeaderLossAction(spec.on_leader_loss)
+            if action is LeaderLossAction.PROMOTE:
+                rest = [m for m in order if m not in self._lost]
+                ages = {k: a for k, a in fresh.items() if k in rest}
+                leader_id = elect_leader(rest, self.member, ages, timeout)
+                mode = Mode.LEAD if leader_id == self.member else Mode.FOLLOW
+            else:
+                mode = Mode.HOLD if action is LeaderLossAction.HOLD else Mode.LAND
+                leader_id = None
+        elif slot0 not in peers or (peers[slot0].mission_t_s < 0.0 and mode is Mode.WAIT):
+            mode = Mode.WAIT
+        else:
+            mode = Mode.FOLLOW
+        leader_view = peers.get(leader_id) if leader_id is not None else None
+        if mode is Mode.FOLLOW and leader_view is None:
+            mode = Mode.WAIT if self._mode is Mode.WAIT else Mode.HOLD
+        if mode is not self._mode:
+            self._notes.append(f"mode {self._mode.name.lower()} -> {mode.name.lower()}"
+                               + (f" (leader member {leader_id})" if leader_id is not None
+                                  else ""))  # fmt: skip
+            if mode is Mode.HOLD:
+                self._hold_ned_m = np.array(own.pos_ned_m, dtype=float)
+            if mode is Mode.LEAD and self._mission_t0 is None:
+                start = self._mission_t if self._mission_t >= 0.0 else 0.0
+                self._mission_t0 = t_s - start
+            self._mode = mode
+        if self._mode is Mode.LEAD and self._mission_t0 is None:
+            self._mission_t0 = t_s
+        self._leader = leader_id if self._mode in (Mode.LEAD, Mode.FOLLOW) else None
+        self._update_mission_time(t_s, leader_view if self._mode is not Mode.LEAD else None)
+        if self._mode is Mode.LEAD:
+            self._run_events(t_s)
+        elif self._mode is Mode.FOLLOW and leader_view is not None:
+            self._adopt_shape(t_s, leader_view)
+        target = self._target(t_s, own, leader_view)
+        ref, approaching = self._approach(own, target)
+        ref, active = self._separate(own, ref)
+        finished = self._finished(leader_view)
+        if finished and self._mode is not Mode.DONE:
+            self._notes.append(f"troop mission over at mission time {self._mission_t:.1f} s")
+            self._mode = Mode.DONE
+        return MemberOutput(
+            reference=ref,
+            mode=self._mode,
+            leader=self._leader,
+            mission_t_s=self._mission_t,
+            finished=finished,
+            land_now=self._mode is Mode.LAND,
+            separation_active=active,
+            approaching=approaching,
+            notes=tuple(self._notes),
+        )
+
+    def _run_events(self, t_s: float) -> None:
+        events = self.plan.spec.events
+        while self._next_event < len(events) and events[self._next_event].t_s <= self._mission_t:
+            e = events[self._next_event]
+            self._next_event += 1
+            if self.in_transition(t_s):
+                self._notes.append(f"event at {e.t_s:g} s skipped: a shape change is running")
+                continue
+            self._begin_shape(t_s, e.shape, e.spacing_m or self.spacing_m,
+                              (self.generation + 1) % 65536)  # fmt: skip
+
+    def _adopt_shape(self, t_s: float, leader: PeerView) -> None:
+        if leader.generation == self.generation:
+            return
+        if not 0 <= leader.shape_code < len(SHAPES):
+            return
+        shape = SHAPES[leader.shape_code]
+        spacing = leader.spacing_m if leader.spacing_m > 0.0 else self.spacing_m
+        if self.plan.shape_problem(shape, spacing) is not None:
+            return  # a shape this member cannot fly safely: keep the current one
+        self._begin_shape(t_s, shape, spacing, leader.generation)
+        events = self.plan.spec.events
+        while self._next_event < len(events) and events[self._next_event].t_s <= self._mission_t:
+            self._next_event += 1
+
+    def _estimate_acc(self, member: int, stamp_s: float, vel: FloatArray) -> None:
+        """Peer acceleration [m/s^2] from the velocities of its last two samples."""
+        prev = self._acc.get(member)
+        v = np.array(vel, dtype=float)
+        if prev is None:
+            self._acc[member] = (stamp_s, v, np.zeros(3))
+            return
+        dt = stamp_s - prev[0]
+        if dt <= 1e-6:
+            return
+        a = (v - prev[1]) / dt if dt <= ACC_ESTIMATE_MAX_GAP_S else np.zeros(3)
+        norm = float(np.linalg.norm(a))
+        if norm > ACC_ESTIMATE_LIMIT_M_S2:
+            a *= ACC_ESTIMATE_LIMIT_M_S2 / norm
+        self._acc[member] = (stamp_s, v, a)
+
+    def _own_offset(self, t_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Own offset, own offset rate and the leader's offset [m, m/s, m] (formation frame)."""
+        off, rate = self._offsets_at(t_s)
+        lead = self._leader if self._leader is not None else self.member
+        return off[self.member], rate[self.member], off[lead]
+
+    def _target(self, t_s: float, own: OwnState, leader: PeerView | None) -> ReferenceSample:
+        frame = self.plan.spec.frame
+        yaw = self.plan.yaw_rad
+        if self._mode is Mode.LEAD:
+            off, rate, _ = self._own_offset(t_s)
+            p = self.plan.path.reference.sample(max(self._mission_t, 0.0))
+            r = rotate_offsets_ned_m(np.vstack([off, rate]), p.yaw_rad, frame)
+            return ReferenceSample(p.pos_ned_m + r[0], p.vel_ned_m_s + r[1], p.acc_ned_m_s2,
+                                   p.yaw_rad)  # fmt: skip
+        if self._mode is Mode.FOLLOW and leader is not None:
+            off, rate, lead_off = self._own_offset(t_s)
+            age = leader.age_s
+            a = self._acc.get(leader.member, (0.0, np.zeros(3), np.zeros(3)))[2]
+            pos = leader.pos_ned_m + leader.vel_ned_m_s * age + 0.5 * a * age * age
+            yaw_l = leader.yaw_rad + leader.yaw_rate_rad_s * age
+            state = PeerState(pos, leader.vel_ned_m_s + a * age, a, yaw_rad=yaw_l,
+                              yaw_rate_rad_s=leader.yaw_rate_rad_s)  # fmt: skip
+            ref = follower_reference(state, off - lead_off, frame)
+            dv = rotate_offsets_ned_m(rate[None, :], yaw_l, frame)[0]
+            return ReferenceSample(ref.pos_ned_m, ref.vel_ned_m_s + dv, ref.acc_ned_m_s2, yaw)
+        assert self._hold_ned_m is not None
+        return ReferenceSample(self._hold_ned_m, np.zeros(3), np.zeros(3), yaw)
+
+    def _approach(self, own: OwnState, target: ReferenceSample) -> tuple[ReferenceSample, bool]:
+        spec = self.plan.spec
+        e = target.pos_ned_m - np.asarray(own.pos_ned_m, dtype=float)
+        d = float(np.linalg.norm(e))
+        big_l = spec.approach_distance_m
+        if d <= big_l:
+            return target, False
+        u = e / d
+        ramp = min(1.0, (d - big_l) / big_l)
+        pos = np.asarray(own.pos_ned_m, dtype=float) + big_l * u
+        vel = target.vel_ned_m_s + spec.approach_speed_m_s * ramp * u
+        return ReferenceSample(pos, vel, np.zeros(3), target.yaw_rad), True
+
+    def _separate(self, own: OwnState, ref: ReferenceSample) -> tuple[ReferenceSample, bool]:
+        timeout = self.plan.spec.leader_timeout_s
+        pos, vel = [], []
+        for v in self._last_seen.values():
+            if v.age_s < timeout:
+                pos.append(v.pos_ned_m + v.vel_ned_m_s * v.age_s)
+                vel.append(v.vel_ned_m_s)
+            else:
+                pos.append(v.pos_ned_m)
+                vel.append(np.zeros(3))
+        if not pos:
+            return ref, False
+        c = separation_correction(own.pos_ned_m, pos, self.plan.separation, own.vel_ned_m_s, vel)
+        if not c.active:
+            return ref, False
+        return ReferenceSample(ref.pos_ned_m + c.dpos_ned_m, ref.vel_ned_m_s + c.dvel_ned_m_s,
+                               ref.acc_ned_m_s2 + c.dacc_ned_m_s2, ref.yaw_rad), True  # fmt: skip
+
+    def _finished(self, leader: PeerView | None) -> bool:
+        if self._mode is Mode.DONE:
+            return True
+        if self._mode is Mode.LAND or self._mission_t < 0.0:
+            return False
+        if leader is not None and leader.mode == Mode.DONE and self._mode is Mode.FOLLOW:
+            return True
+        return self._mission_t >= self.plan.path.duration_s
+
+
+def peer_age_s(stamp_s: float, now_s: float) -> float:
+    """Age [s] of a sample stamped ``stamp_s`` at ``now_s`` (never negative)."""
+    return max(0.0, now_s - stamp_s) if math.isfinite(stamp_s) else math.inf
