@@ -137,8 +137,8 @@ def simulate_troop(
     members = [TroopMember(plan, i) for i in range(n)]
     pstates = [pos.reset() for _ in range(n)]
     dt_pos = 1.0 / rates.position_hz
-    n_ticks = int(round(duration / dt_pos))
-    publish_every = max(1, int(round(rates.position_hz / publish_hz)))
+    n_ticks = round(duration / dt_pos)
+    publish_every = max(1, round(rates.position_hz / publish_hz))
     world: World | None = None
     stages: list[AttitudeStage] = []
     if plant == "physics":
@@ -220,8 +220,8 @@ def simulate_troop(
                 if out.finished and np.isnan(finished[i]):
                     finished[i] = t
                 if out.finished or out.land_now:
-                    ref = hold_ref.setdefault(i, ReferenceSample(p[i].copy(), np.zeros(3),
-                                                                 np.zeros(3), plan.yaw_rad))  # fmt: skip
+                    here = ReferenceSample(p[i].copy(), np.zeros(3), np.zeros(3), plan.yaw_rad)
+                    ref = hold_ref.setdefault(i, here)
                 else:
                     all_done = False
                 if k % publish_every == 0:

@@ -58,7 +58,6 @@ from companion.formation.separation import separation_correction
 from companion.formation.shapes import SHAPES, rotate_offsets_ned_m
 from uavcore.rotation import FloatArray
 
-
 ACC_ESTIMATE_LIMIT_M_S2 = 5.0
 """Bound of a peer's acceleration estimated from its last two velocities [m/s^2]."""
 ACC_ESTIMATE_MAX_GAP_S = 0.5
