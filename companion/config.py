@@ -362,6 +362,28 @@ def _signing_key(config_path: Path, key: str, value: str) -> bytes | None:
         raise ConfigError(config_path, key, value, str(exc)) from None
 
 
+def _check_troop(cpath: Path, fc: FleetConfig, mission: MissionFile) -> None:
+    """The config's [formation] and [swarm] must fit the mission's troop."""
+    f = mission.formation
+    if f is None:
+        if fc.formation.slot != 0:
+            raise ConfigError(cpath, "formation.slot", fc.formation.slot,
+                              f"the mission {fc.mission.file} has no [formation] table (not a "
+                              "troop mission): only slot 0 (leader) can fly it")  # fmt: skip
+        return
+    if fc.formation.slot >= f.vehicles:
+        raise ConfigError(cpath, "formation.slot", fc.formation.slot,
+                          f"the mission's troop has {f.vehicles} vehicles: slots 0.."
+                          f"{f.vehicles - 1}")  # fmt: skip
+    if len(fc.swarm.peers) != f.vehicles - 1:
+        raise ConfigError(cpath, "swarm.peers", list(fc.swarm.peers),
+                          f"the mission's troop has {f.vehicles} vehicles: list the other "
+                          f"{f.vehicles - 1} members' HOST:PORT")  # fmt: skip
+    if f.vehicles > 1 and not fc.swarm.publish:
+        raise ConfigError(cpath, "swarm.publish", fc.swarm.publish,
+                          "a troop member needs its own swarm HOST:PORT")  # fmt: skip
+
+
 def load_config(path: str | Path) -> LoadedConfig:
     """Load a fleet config and everything it names; raises ConfigError on any problem."""
     cpath = Path(path)
@@ -380,6 +402,7 @@ def load_config(path: str | Path) -> LoadedConfig:
             f"these gains are for airframe '{gains.info.airframe}', the config flies "
             f"'{airframe.name}' ({fc.thrust.airframe})",
         )
+    _check_troop(cpath, fc, mission)
     hover = fc.thrust.hover_thrust if fc.thrust.mapping == "hover_thrust" else None
     try:
         pp = position_params(gains, airframe, fc.thrust.mapping, hover)

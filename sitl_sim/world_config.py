@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from uavcore.schema import load_file, spec
+from uavcore.schema import build, read_toml, spec
 
 
 @dataclass(frozen=True)
@@ -66,8 +66,16 @@ class WorldFile:
 
 
 def load_world(path: str | Path) -> WorldFile:
-    """Load and validate a world file; raises uavcore.schema.ConfigError."""
-    return load_file(WorldFile, path)
+    """Load and validate a world file; raises uavcore.schema.ConfigError.
+
+    A mission file (it has a ``[mission]`` table) is a world file too: its ``[[obstacle]]``
+    tables (same keys) are the world's obstacles and everything else is ignored, so the
+    SITL and the troop plan use the same obstacles.
+    """
+    data = read_toml(path)
+    if "mission" in data:
+        data = {"obstacle": data.get("obstacle", [])}
+    return build(WorldFile, data, path)
 
 
 @dataclass(frozen=True)

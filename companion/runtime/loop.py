@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -42,7 +43,10 @@ from companion.runtime.failsafe import (
 )
 from companion.runtime.guard import IDLE_Q, SetpointGuard
 from companion.runtime.logs import RunLogs
-from companion.runtime.sequence import FlightSequence, Phase, ThrustConfig
+from companion.runtime.sequence import AIRBORNE, FlightSequence, Phase, ThrustConfig
+
+if TYPE_CHECKING:
+    from companion.runtime.troop import TroopRuntime
 
 STATUS_PERIOD_S = 5.0
 """A status line every this many seconds of loop time."""
@@ -116,6 +120,7 @@ class FlightLoop:
         *,
         lockstep: bool = False,
         silent_limit_s: float = 10.0,
+        troop: TroopRuntime | None = None,
     ) -> None:
         self.link = link
         self.ticker = ticker
@@ -127,6 +132,7 @@ class FlightLoop:
         self.frame_of = frame_of
         self.lockstep = lockstep
         self.silent_limit_s = silent_limit_s
+        self.troop = troop
         self.last_tick: Tick | None = None
         self._next_hb = -math.inf
         self._next_status = 0.0
@@ -175,8 +181,12 @@ class FlightLoop:
                 seq.take_failsafe(fs, snap)
                 if fs.kind is FailsafeKind.SIGNAL:
                     self.monitor.signal_received = None  # handled; a second one forces exit
+            if self.troop is not None and tick is not None:
+                self.troop.begin_tick(tick)
             plan = seq.update(tick, snap)
             self.control.thrust = seq.thrust  # found by the streams step
+            if self.troop is not None and tick is not None:
+                self.troop.end_tick(self.frame_of(snap), _phase_code(seq.phase), _health(seq))  # type: ignore[operator]
             if tick is None or plan.send == "none":
                 continue
             self._send(tick, snap, plan.send, plan.reference)
@@ -241,3 +251,18 @@ class FlightLoop:
         err = f", error {np.linalg.norm(p - ref.pos_ned_m):.2f} m" if ref is not None else ""
         phase = self.seq.phase.value if self.seq.phase else "-"
         self.logs.event(tick.t_s, f"{phase}: pos ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m{err}")
+
+
+_PHASES = list(Phase)
+
+
+def _phase_code(phase: Phase | None) -> int:
+    """The phase's index in :class:`Phase` (the swarm link's ``phase``), 255 before any."""
+    return _PHASES.index(phase) if phase is not None else 255
+
+
+def _health(seq: FlightSequence) -> int:
+    """MAV_STATE of this member: standby on the ground, active flying, critical ending."""
+    if seq.phase in (Phase.ENDING, Phase.MONITOR) or seq.exit_code not in (None, ExitCode.OK):
+        return 5  # MAV_STATE_CRITICAL
+    return 4 if seq.phase in AIRBORNE or seq.phase is Phase.AUTOLAND else 3

@@ -21,6 +21,7 @@ from pathlib import Path
 from types import FrameType
 
 from companion.config import LoadedConfig, load_config, mavsdk_url, parse_url
+from companion.formation.plan import troop_plan
 from companion.link.api import AttitudeCommand
 from companion.link.mavsdk_link import MavsdkLink
 from companion.link.profiles import PROFILES, autopilot_name
@@ -32,6 +33,8 @@ from companion.runtime.guard import IDLE_Q, SetpointGuard
 from companion.runtime.logs import RunLogs, make_run_dir
 from companion.runtime.loop import ControlStep, FlightLoop
 from companion.runtime.sequence import FlightSequence
+from companion.runtime.troop import NullSwarmLink, TroopRuntime
+from companion.swarm.link import SwarmLink
 from uavcore.geo import NedFrame
 
 GUARD_TILT_MARGIN_RAD = 0.09
@@ -132,6 +135,26 @@ def _check_lines(cfg: LoadedConfig, seq: FlightSequence, snap: TelemetrySnapshot
     return lines
 
 
+def _troop(cfg: LoadedConfig, frame: NedFrame, logs: RunLogs, run_dir: Path) -> TroopRuntime:
+    """The formation runtime of a troop mission (swarm link not opened yet)."""
+    spec = cfg.spec
+    plan = troop_plan(cfg.mission, cfg.mission_path)
+    swarm: SwarmLink | NullSwarmLink
+    if spec.swarm.publish:
+        swarm = SwarmLink(
+            spec.swarm.publish, spec.swarm.peers, spec.vehicle.sysid, frame,
+            compid=spec.vehicle.compid, signing_key=cfg.swarm_signing_key,
+            tlog_path=run_dir / "swarm.tlog", log=lambda text: logs.event(None, text),
+        )  # fmt: skip
+    else:
+        swarm = NullSwarmLink()
+    return TroopRuntime(
+        plan, spec.formation.slot, swarm, logs,  # type: ignore[arg-type]
+        stamp_ages=spec.control.clock != "wall", lockstep=spec.control.lockstep,
+        publish_hz=spec.swarm.publish_hz,
+    )  # fmt: skip
+
+
 def run_flight(config_path: str | Path, check: bool = False, run_dir: Path | None = None) -> int:
     """Fly (or ``check``) with the config at ``config_path``; returns the exit status.
 
@@ -183,9 +206,11 @@ def run_flight(config_path: str | Path, check: bool = False, run_dir: Path | Non
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     control = ControlStep(cfg.position_params, period_s)
+    troop = _troop(cfg, frame, logs, run_dir) if cfg.mission.formation is not None else None
     seq = FlightSequence(
         link, profile, cfg.mission, frame_of, spec.failsafe, monitor, logs,
         check_only=check, lockstep=spec.control.lockstep, on_control_start=control.reset,
+        troop=troop,
     )  # fmt: skip
     code, reason = ExitCode.ERROR, "not started"
     t_end: float | None = None
@@ -194,7 +219,16 @@ def run_flight(config_path: str | Path, check: bool = False, run_dir: Path | Non
         WallTicker(period_s) if spec.control.clock == "wall" else AutopilotTicker(period_s)
     )
     try:
-        failed = _connect_and_identify(cfg, link, logs, monitor, ticker)
+        failed = None
+        if troop is not None:
+            try:
+                troop.open(run_dir)
+                logs.event(None, f"swarm link: {spec.swarm.publish or 'none'} -> "
+                           f"{', '.join(spec.swarm.peers) or 'no peers'}")  # fmt: skip
+            except ConnectionError as exc:
+                failed = ExitCode.STEP_FAILED, f"step 'swarm': {exc}"
+        if failed is None:
+            failed = _connect_and_identify(cfg, link, logs, monitor, ticker)
         if failed is not None:
             code, reason = failed
             logs.error(f"exit {int(code)}: {reason}")
@@ -207,7 +241,8 @@ def run_flight(config_path: str | Path, check: bool = False, run_dir: Path | Non
             seq.start(t0, link.telemetry())
             loop = FlightLoop(link, ticker, seq, control, guard, monitor, logs, frame_of,
                               lockstep=spec.control.lockstep,
-                              silent_limit_s=spec.failsafe.connect_timeout_s)  # fmt: skip
+                              silent_limit_s=spec.failsafe.connect_timeout_s,
+                              troop=troop)  # fmt: skip
             code = loop.run()
             reason = seq.exit_reason
             t_end = loop.last_tick.t_s if loop.last_tick else None
@@ -236,6 +271,9 @@ def run_flight(config_path: str | Path, check: bool = False, run_dir: Path | Non
         )
         if check:
             logs.info["check_report"] = seq.check_report
+        if troop is not None:
+            logs.info["troop"] = troop.summary()
+            troop.close()
         link.close()
         summary = logs.write_summary(int(code), reason, t_end)
         logs.event(None, f"logs: {run_dir} ({summary.name}, loop.csv, {link_log})")

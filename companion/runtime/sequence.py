@@ -43,7 +43,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -62,6 +62,9 @@ from companion.mission import MissionFile, build_reference
 from companion.runtime.clock import Tick
 from companion.runtime.failsafe import ExitCode, Failsafe, FailsafeKind, FailsafeMonitor
 from companion.runtime.logs import RunLogs
+
+if TYPE_CHECKING:
+    from companion.runtime.troop import TroopRuntime
 
 MAX_ORIGIN_DISTANCE_M = 2000.0
 """A start point farther than this from the mission origin is refused (wrong origin?)."""
@@ -147,6 +150,7 @@ class FlightSequence:
         check_only: bool = False,
         lockstep: bool = False,
         on_control_start: Callable[[], None] = lambda: None,
+        troop: TroopRuntime | None = None,
     ) -> None:
         self.link = link
         self.profile = profile
@@ -158,6 +162,7 @@ class FlightSequence:
         self.check_only = check_only
         self.lockstep = lockstep
         self.on_control_start = on_control_start
+        self.troop = troop
         self.thrust = ThrustConfig()
         self.phase: Phase | None = None
         self.in_control = False
@@ -529,6 +534,12 @@ class FlightSequence:
             self._reached_at = self._t
             self.logs.event(self._t, f"take-off height reached; settling {t.settle_s:g} s")
         if self._reached_at is not None and self._t - self._reached_at >= t.settle_s:
+            if self.troop is not None:
+                plan = self.troop.plan
+                self._ref_duration_s = plan.path.duration_s + plan.spec.leader_wait_s
+                self._enter(Phase.MISSION, f"troop member {self.troop.member_id} of {plan.n}, "
+                            f"path {plan.path.duration_s:.1f} s")  # fmt: skip
+                return self._troop_mission(snap)
             ref_m, duration = build_reference(self.mission, self._anchor)
             self._ref, self._ref_duration_s = ref_m, duration
             self._enter(Phase.MISSION, f"{self.mission.reference.kind} reference, {duration:.1f} s")
@@ -538,7 +549,37 @@ class FlightSequence:
             return TickPlan("none")
         return TickPlan("control", ref)
 
+    def _begin_landing(self, end: np.ndarray) -> TickPlan:
+        """Descend from ``end`` [m] to the handover height above the start point."""
+        assert self.start_ned_m is not None
+        lnd = self.mission.landing
+        handover = np.array([end[0], end[1], self.start_ned_m[2] - lnd.handover_height_m])
+        self._set_ref(
+            WaypointReference((tuple(end), tuple(handover)), lnd.descent_speed_m_s, 0.5),
+            handover,
+        )
+        self._enter(Phase.LAND, f"descent at {lnd.descent_speed_m_s:g} m/s")
+        return TickPlan("control", self._sample())
+
+    def _troop_mission(self, snap: TelemetrySnapshot) -> TickPlan:
+        assert self.troop is not None
+        state = self.frame_of(snap)
+        if state is None:
+            return TickPlan("control", self.last_ref)
+        out = self.troop.step(state)
+        if out.finished or out.land_now:
+            why = "troop mission over" if out.finished else "leader lost: landing"
+            self.logs.event(self._t, why)
+            return self._begin_landing(state.pos_ned_m.copy())
+        limit = self._ref_duration_s + self.fs.mission_margin_s
+        if self._timeout(snap, limit, "troop mission not finished"):
+            return TickPlan("none")
+        self.last_ref = out.reference
+        return TickPlan("control", out.reference)
+
     def _mission(self, snap: TelemetrySnapshot) -> TickPlan:
+        if self.troop is not None:
+            return self._troop_mission(snap)
         ref = self._sample()
         if self._elapsed() >= self._ref_duration_s:
             end = ref.pos_ned_m

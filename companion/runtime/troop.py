@@ -1,0 +1,299 @@
+"""The formation part of one companion's loop: the swarm link plus the member's logic.
+
+Per tick, in this order (the loop calls them):
+
+1. :meth:`TroopRuntime.begin_tick`: drain the swarm link, answer shape commands, and
+   build the peers' views (:class:`companion.formation.member.PeerView`).
+2. :meth:`TroopRuntime.step` (from the flight sequence's mission phase): the member's
+   reference and mode.
+3. :meth:`TroopRuntime.end_tick`: publish the own state when due (every phase with a
+   position, so peers know this member is alive), one ``troop.csv`` row.
+
+Ages and determinism. With ``clock = "autopilot"`` the peers' samples carry the
+autopilot time of the state (one simulated clock for the whole SITL world), so a view
+uses the newest sample stamped *before* this tick and its age is ``tick - stamp``; in
+lockstep each member publishes at ticks that are multiples of the publish period, and
+before answering a tick it waits (up to ``LOCKSTEP_WAIT_S`` of wall time) for the
+samples every live peer published before that tick. A peer publishes before its
+set-point, and the SITL does not start the next tick before every set-point is in, so
+the wait is only for the loopback delivery: every member sees the same samples at the
+same ticks and a lockstep run repeats. With ``clock = "wall"`` (the field: separate
+autopilot clocks) the newest sample is used and its age is measured on the receive
+time (``time.monotonic()``).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+from companion.formation.member import MemberOutput, Mode, OwnState, PeerView, TroopMember
+from companion.formation.plan import TroopPlan
+from companion.formation.shapes import SHAPES
+from companion.link.telemetry import VehicleState
+from companion.runtime.clock import Tick
+from companion.runtime.logs import RunLogs
+from companion.swarm.link import SwarmLink
+from companion.swarm.sample import SwarmSample
+
+LOCKSTEP_WAIT_S = 0.25
+"""Longest wall wait for a live peer's sample in lockstep [s]."""
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_DENIED = 2
+MAV_STATE_STANDBY = 3
+MAV_STATE_ACTIVE = 4
+MAV_STATE_CRITICAL = 5
+
+_CSV_FIELDS = (
+    "t_s", "stamp_ms", "phase", "mode", "leader", "mission_t_s", "slot", "shape",
+    "generation", "spacing_m", "peers_fresh", "separation_active", "approaching",
+    "ref_n_m", "ref_e_m", "ref_d_m",
+)  # fmt: skip
+
+
+class NullSwarmLink:
+    """The swarm link of a troop of one (no ``[swarm] publish``): sends and hears nothing."""
+
+    def __init__(self) -> None:
+        self.counters: dict[str, int] = {}
+
+    def open(self) -> None: ...
+    def close(self) -> None: ...
+    def poll(self, now_wall_s: float | None = None) -> int:
+        return 0
+
+    def wait(self, timeout_s: float) -> None: ...
+    def publish(self, s: SwarmSample) -> None: ...
+    def peer_ids(self) -> list[int]:
+        return []
+
+    def latest(self, sysid: int, before_stamp_ms: int | None = None) -> SwarmSample | None:
+        return None
+
+    def take_commands(self) -> list[object]:
+        return []
+
+    def answer(self, cmd: object, result: int, text: str = "") -> None: ...
+
+
+class TroopRuntime:
+    """Swarm link + :class:`TroopMember` for one companion (see the module docstring).
+
+    Args:
+        plan: the troop plan (from the shared mission file).
+        member: this member's identity (the config's ``[formation] slot``).
+        link: the swarm link (opened by :meth:`open`).
+        logs: the run's logs (events; ``troop.csv`` goes in their folder).
+        stamp_ages: ages from the peers' autopilot stamps (clock "autopilot").
+        lockstep: wait for live peers' samples before each tick (see module docstring).
+        publish_hz: publish rate [Hz].
+    """
+
+    def __init__(
+        self,
+        plan: TroopPlan,
+        member: int,
+        link: SwarmLink,
+        logs: RunLogs,
+        *,
+        stamp_ages: bool,
+        lockstep: bool,
+        publish_hz: float,
+    ) -> None:
+        self.plan = plan
+        self.member = TroopMember(plan, member)
+        self.member_id = member
+        self.link = link
+        self.logs = logs
+        self.stamp_ages = stamp_ages
+        self.lockstep = lockstep
+        self.period_ms = max(1, round(1000.0 / publish_hz))
+        self.views: dict[int, PeerView] = {}
+        self.last: MemberOutput | None = None
+        self._tick: Tick | None = None
+        self._next_publish_wall = -math.inf
+        self._last_slot: int | None = None
+        self._csv_file: TextIO | None = None
+        self._csv: csv.writer | None = None  # type: ignore[valid-type]
+        self.commands_accepted = 0
+        self.commands_refused = 0
+        self.samples_sent = 0
+
+    def open(self, run_dir: Path) -> None:
+        """Bind the swarm link (ConnectionError with the address when it cannot)."""
+        self.link.open()
+        self._csv_file = open(run_dir / "troop.csv", "w", newline="", encoding="utf-8")  # noqa: SIM115
+        self._csv = csv.writer(self._csv_file)
+        self._csv.writerow(_CSV_FIELDS)
+
+    def close(self) -> None:
+        self.link.close()
+        if self._csv_file is not None:
+            self._csv_file.close()
+            self._csv_file = None
+
+    # --- per tick -------------------------------------------------------------------------
+
+    def begin_tick(self, tick: Tick) -> None:
+        """Receive, answer commands, and build the peers' views for ``tick``."""
+        self._tick = tick
+        self.link.poll(time.monotonic())
+        if self.lockstep:
+            self._wait_for_peers(tick)
+        for cmd in self.link.take_commands():
+            self._command(cmd, tick)
+        self.views = self._views(tick)
+
+    def _wait_for_peers(self, tick: Tick) -> None:
+        expected = ((tick.stamp_ms - 1) // self.period_ms) * self.period_ms
+        timeout_ms = self.plan.spec.leader_timeout_s * 1000.0
+        deadline = time.monotonic() + LOCKSTEP_WAIT_S
+        while True:
+            missing = []
+            for sysid in self.link.peer_ids():
+                s = self.link.latest(sysid)
+                if s is None:
+                    continue
+                live = tick.stamp_ms - s.stamp_ms < timeout_ms
+                if live and s.stamp_ms < expected:
+                    missing.append(sysid)
+            remaining = deadline - time.monotonic()
+            if not missing or remaining <= 0.0:
+                return
+            self.link.wait(min(remaining, 0.02))
+
+    def _views(self, tick: Tick) -> dict[int, PeerView]:
+        views: dict[int, PeerView] = {}
+        now = time.monotonic()
+        for sysid in self.link.peer_ids():
+            s = self.link.latest(sysid, tick.stamp_ms if self.stamp_ages else None)
+            if s is None:
+                continue
+            if self.stamp_ages:
+                age = max(0.0, (tick.stamp_ms - s.stamp_ms) / 1000.0)
+            else:
+                age = max(0.0, now - s.received_wall_s)
+            views[s.member] = _view(s, age)
+        return views
+
+    def _command(self, cmd: object, tick: Tick) -> None:
+        code = int(cmd.shape_code)  # type: ignore[attr-defined]
+        spacing = float(cmd.spacing_m)  # type: ignore[attr-defined]
+        if not 0 <= code < len(SHAPES):
+            why: str | None = f"unknown shape code {code}"
+        else:
+            why = self.member.request_shape(SHAPES[code], spacing, tick.t_s)
+        name = SHAPES[code] if 0 <= code < len(SHAPES) else str(code)
+        if why is None:
+            self.commands_accepted += 1
+            self.link.answer(cmd, MAV_RESULT_ACCEPTED, f"formation: {name} accepted")  # type: ignore[arg-type]
+            self.logs.event(tick.t_s, f"shape command accepted: {name}")
+        else:
+            self.commands_refused += 1
+            self.link.answer(cmd, MAV_RESULT_DENIED, f"formation: {why}"[:50])  # type: ignore[arg-type]
+            self.logs.event(tick.t_s, f"shape command refused ({name}): {why}")
+
+    def step(self, state: VehicleState) -> MemberOutput:
+        """The member's output for the current tick (mission phase only)."""
+        assert self._tick is not None
+        own = OwnState(state.pos_ned_m, state.vel_ned_m_s, float(state.euler_rad[2]))
+        out = self.member.step(self._tick.t_s, own, self.views)
+        for line in out.notes:
+            self.logs.event(self._tick.t_s, line)
+        self.last = out
+        return out
+
+    def end_tick(self, state: VehicleState | None, phase_code: int, health: int) -> None:
+        """Publish the own state when due and write the ``troop.csv`` row."""
+        tick = self._tick
+        if tick is None or state is None:
+            return
+        due = self._due(tick)
+        out = self.last
+        m = self.member
+        mission_t = out.mission_t_s if out is not None and out.mission_t_s >= 0.0 else -1.0
+        if due:
+            self.link.publish(
+                SwarmSample(
+                    sysid=0,  # filled in by the link
+                    stamp_ms=int(tick.stamp_ms),  # the tick time: peers wait on this grid
+                    pos_ned_m=np.asarray(state.pos_ned_m, dtype=float),
+                    vel_ned_m_s=np.asarray(state.vel_ned_m_s, dtype=float),
+                    roll_rad=float(state.euler_rad[0]),
+                    pitch_rad=float(state.euler_rad[1]),
+                    yaw_rad=float(state.euler_rad[2]),
+                    yaw_rate_rad_s=0.0,
+                    member=self.member_id,
+                    slot=m.slot,
+                    phase=phase_code,
+                    decision=int(m.mode) if out is not None else int(Mode.WAIT),
+                    shape_code=m.shape_code,
+                    shape_generation=m.generation,
+                    mission_t_s=mission_t,
+                    health=health,
+                )
+            )
+            self.samples_sent += 1
+        if self._csv is not None and out is not None:
+            r = out.reference.pos_ned_m
+            fresh = sum(1 for v in self.views.values() if v.age_s < self.plan.spec.leader_timeout_s)
+            self._csv.writerow([
+                f"{tick.t_s:.3f}", tick.stamp_ms, phase_code, out.mode.name.lower(),
+                "" if out.leader is None else out.leader, f"{out.mission_t_s:.3f}", m.slot,
+                m.shape, m.generation, f"{m.spacing_m:g}", fresh, int(out.separation_active),
+                int(out.approaching), f"{r[0]:.3f}", f"{r[1]:.3f}", f"{r[2]:.3f}",
+            ])  # fmt: skip
+            self.last = None
+
+    def _due(self, tick: Tick) -> bool:
+        """Publish now? Lockstep: at stamps on the period grid; speed-up: once per period
+        of autopilot time; wall clock: once per period of wall time."""
+        if self.stamp_ages:
+            if self.lockstep:
+                return tick.stamp_ms % self.period_ms == 0
+            slot = tick.stamp_ms // self.period_ms
+            if slot == self._last_slot:
+                return False
+            self._last_slot = slot
+            return True
+        now = time.monotonic()
+        if now < self._next_publish_wall:
+            return False
+        self._next_publish_wall = max(now, self._next_publish_wall + self.period_ms / 1000.0)
+        return True
+
+    def summary(self) -> dict[str, object]:
+        m = self.member
+        return {
+            "member": self.member_id,
+            "mode": m.mode.name.lower(),
+            "slot": m.slot,
+            "shape": m.shape,
+            "generation": m.generation,
+            "samples_sent": self.samples_sent,
+            "commands_accepted": self.commands_accepted,
+            "commands_refused": self.commands_refused,
+            "link": dict(self.link.counters),
+        }
+
+
+def _view(s: SwarmSample, age_s: float) -> PeerView:
+    return PeerView(
+        member=s.member,
+        pos_ned_m=np.asarray(s.pos_ned_m, dtype=float),
+        vel_ned_m_s=np.asarray(s.vel_ned_m_s, dtype=float),
+        age_s=age_s,
+        yaw_rad=s.yaw_rad,
+        yaw_rate_rad_s=s.yaw_rate_rad_s,
+        slot=s.slot,
+        mode=s.decision,
+        shape_code=s.shape_code,
+        generation=s.shape_generation,
+        spacing_m=float(getattr(s, "spacing_m", 0.0)),
+        mission_t_s=s.mission_t_s,
+    )
