@@ -31,6 +31,7 @@ Troop missions (docs/formation.md) add:
     [[obstacle]]  name, north_min_m, north_max_m, east_min_m, east_max_m, height_m
                   (mission frame, as sitl-sim's world files)
     [avoidance]   safety_distance_m = 20, margin_m = 2, smooth_s = 2
+    [criteria]    pass/fail thresholds of the mission report (CriteriaSpec)
 
 In a troop mission the reference is flown in the mission frame: its positions are offsets
 from the troop's start point ``(start_ne_m, -takeoff.altitude_m)``, not from each
@@ -373,6 +374,45 @@ class AvoidanceSpec:
 
 
 @dataclass(frozen=True)
+class CriteriaSpec:
+    """``[criteria]``: pass/fail thresholds of the mission report (``fleet report``).
+
+    A threshold left out (or 0 where 0 means "not checked") is not checked, except those
+    with a default. Separation errors are per axis (X, Y) of each follower's offset from
+    the leader against its slot; "converged" is the first time after which the error
+    stays within ``separation_error_max_m`` to the end of the mission phase.
+    """
+
+    separation_error_max_m: float = field(
+        default=0.5, metadata=spec(doc="steady separation error per axis", unit="m", gt=0.0)
+    )
+    convergence_time_max_s: float = field(
+        default=30.0, metadata=spec(doc="time to converge into the separation band", unit="s",
+                                    gt=0.0),
+    )  # fmt: skip
+    velocity_error_max_m_s: float = field(
+        default=0.0, metadata=spec(doc="RMS follower-leader horizontal velocity difference "
+                                   "after convergence (0 = not checked)", unit="m/s", ge=0.0),
+    )  # fmt: skip
+    tracking_rmse_max_m: float = field(
+        default=0.0, metadata=spec(doc="leader's 3-D tracking RMSE in the mission phase "
+                                   "(0 = not checked)", unit="m", ge=0.0),
+    )  # fmt: skip
+    min_clearance_m: float = field(
+        default=-1.0, metadata=spec(doc="smallest clearance from any obstacle (-1 = the "
+                                    "[avoidance] safety distance)", unit="m", ge=-1.0),
+    )  # fmt: skip
+    min_distance_m: float = field(
+        default=-1.0, metadata=spec(doc="smallest inter-vehicle distance airborne (-1 = "
+                                    "[formation] min_separation_m)", unit="m", ge=-1.0),
+    )  # fmt: skip
+    collisions_max: int = field(default=0, metadata=spec(doc="contacts the SITL may report", ge=0))
+    real_time_factor_min: float = field(
+        default=0.0, metadata=spec(doc="simulated / wall time (0 = not checked)", ge=0.0)
+    )
+
+
+@dataclass(frozen=True)
 class MissionFile:
     """A complete mission file."""
 
@@ -386,6 +426,7 @@ class MissionFile:
         default=(), metadata=spec(doc="obstacles (need a [formation] table)")
     )
     avoidance: AvoidanceSpec = field(default_factory=AvoidanceSpec)
+    criteria: CriteriaSpec = field(default_factory=CriteriaSpec)
 
     def __post_init__(self) -> None:
         if self.landing.handover_height_m >= self.takeoff.altitude_m:
