@@ -1,0 +1,1 @@
+"""Fleet tools: the launcher (``fleet run``) and the mission report (``fleet report``)."""

@@ -1,0 +1,133 @@
+"""The ``fleet`` console script: fly a whole mission with one command, and its report.
+
+    fleet run configs/missions/paper_obstacles.toml                  # lockstep, 3 vehicles
+    fleet run configs/missions/paper_free.toml --speedup 5 --out runs/free
+    fleet run configs/missions/paper_free.toml --vehicles 5          # needs a shape for 5
+    fleet report runs/paper_obstacles-20261214-221500                # rebuild the report
+
+``fleet run`` writes a run folder (default ``runs/<mission>-<time>``): the mission copy,
+start points, one config per member (fleet/setup.py), the SITL's and each companion's
+logs, ``run.json``, and the report (``report/``: PNG figures, ``report.md``,
+``report.html``, ``metrics.json``). Exit status: 0 when every companion exited 0 and
+the report passed its ``[criteria]``; 1 when the report failed or a companion did not
+exit 0; 2 for user errors (bad mission, arguments); 3 when the run itself broke (SITL
+died, timeout); 130 when interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import NoReturn
+
+from uavcore.cli import run_cli
+from uavcore.schema import ConfigError
+
+PROG = "fleet"
+EXIT_FAILED = 1
+EXIT_BROKEN = 3
+EXIT_INTERRUPTED = 130
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise ConfigError("", "", None, f"{message} (see '{self.prog} --help')")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description=__doc__.split("\n\n")[0],
+                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    r = sub.add_parser("run", help="start the SITL and one companion per vehicle, then report")
+    r.add_argument("mission", type=Path, help="mission TOML (configs/missions/...)")
+    r.add_argument("--vehicles", "-n", type=int, help="troop size (default: the mission's)")
+    clock = r.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", action="store_true", help="lockstep (default)")
+    clock.add_argument("--speedup", type=float, metavar="S", help="S simulated s per wall s")
+    clock.add_argument("--realtime", action="store_true", help="wall-clock time (as in the field)")
+    r.add_argument("--out", type=Path, help="run folder (default runs/<mission>-<time>)")
+    r.add_argument("--airframe", type=Path, help="airframe TOML (default x500_quadx)")
+    r.add_argument("--gains", type=Path, help="gains TOML (default for the airframe)")
+    r.add_argument("--start", type=Path, help="sitl-sim --start file (default: shipped or grid)")
+    r.add_argument("--timeout", type=float, help="wall-time limit [s] (default from the mission)")
+    r.add_argument("--no-report", action="store_true", help="skip the report")
+    r.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
+    rep = sub.add_parser("report", help="(re)build the report of a run folder")
+    rep.add_argument("run_dir", type=Path)
+    return p
+
+
+def _report(run_dir: Path) -> int:
+    from fleet.report import ReportError, build_report
+
+    try:
+        res = build_report(run_dir)
+    except ReportError as exc:
+        raise ConfigError(run_dir, "", None, str(exc)) from None
+    out = res.files[0].parent if res.files else run_dir / "report"
+    print(f"report: {out / 'report.md'} ({len(res.files)} files)")
+    if res.passed:
+        print("report: every criterion passed")
+        return 0
+    for f in res.failures:
+        print(f"report: FAILED {f}")
+    return EXIT_FAILED
+
+
+def _run(args: argparse.Namespace) -> int:
+    from fleet.launch import run_fleet
+    from fleet.setup import ClockChoice, prepare_run
+
+    if not args.mission.is_file():
+        raise ConfigError(args.mission, "", None, "no such mission file")
+    if args.speedup is not None:
+        if not 0.0 < args.speedup <= 1000.0:
+            raise ConfigError("<arguments>", "--speedup", args.speedup, "must be in (0, 1000]")
+        clock = ClockChoice("speedup", args.speedup)
+    elif args.realtime:
+        clock = ClockChoice("realtime")
+    else:
+        clock = ClockChoice("lockstep")
+    if args.vehicles is not None and not 1 <= args.vehicles <= 200:
+        raise ConfigError("<arguments>", "--vehicles", args.vehicles, "must be in 1..200")
+    out = args.out or Path("runs") / f"{args.mission.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    plan = prepare_run(args.mission, out, clock, args.vehicles, args.airframe, args.gains,
+                       args.start)  # fmt: skip
+    sim_estimate = plan.path_duration_s + 60.0  # take-off, settle, landing
+    timeout = args.timeout or (sim_estimate + 300.0 if clock.kind == "realtime"
+                               else max(600.0, 5.0 * sim_estimate))  # fmt: skip
+    print(f"fleet: {plan.mission.mission.name}, {plan.vehicles} vehicle(s), {clock.kind}"
+          + (f" x{clock.factor:g}" if clock.kind == "speedup" else "")
+          + f", ~{sim_estimate:.0f} s simulated; run folder {out}", flush=True)  # fmt: skip
+    o = run_fleet(plan, timeout, quiet=args.quiet)
+    sim = f"{o.sim_s:.1f} s simulated in " if o.sim_s else ""
+    rtf = f" (x{o.sim_s / o.wall_s:.1f})" if o.sim_s and o.wall_s > 0 else ""
+    print(f"fleet: {o.reason}; {sim}{o.wall_s:.1f} s wall{rtf}; exit codes "
+          f"{o.member_codes}", flush=True)  # fmt: skip
+    code = 0
+    if o.interrupted:
+        code = EXIT_INTERRUPTED
+    elif not o.reason.startswith("all companions exited"):
+        code = EXIT_BROKEN
+    elif any(c != 0 for c in o.member_codes):
+        code = EXIT_FAILED
+    if not args.no_report and plan.mission.formation is not None:
+        rc = _report(out)
+        code = code or rc
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    def inner() -> int:
+        args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
+        if args.command == "report":
+            return _report(args.run_dir)
+        return _run(args)
+
+    return run_cli(inner, PROG)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

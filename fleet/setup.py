@@ -1,0 +1,271 @@
+"""What a fleet run needs on disk: the mission copy, start points, ports, member configs.
+
+Pure file generation (no processes): :func:`prepare_run` writes into the run folder
+
+- ``mission.toml``: the mission flown (with ``[formation] vehicles`` changed when
+  ``--vehicles`` asks for another troop size);
+- ``start.toml``: the SITL's start points (``configs/fleet/<mission>/start.toml`` when it
+  exists for that size, else a grid, see :func:`grid_starts`);
+- ``member<i>.toml``: one companion config per vehicle (PX4 profile, the shipped x500
+  airframe and gains unless told otherwise, absolute paths, its ports);
+
+and returns a :class:`RunPlan` with the commands to start.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import shutil
+import socket
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from companion.formation.detour import path_clearance_m
+from companion.formation.plan import troop_plan
+from companion.mission import MissionFile, load_mission
+from uavcore.schema import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+API_LOCAL, API_REMOTE, GCS_LOCAL, GCS_REMOTE = 14580, 14540, 18570, 14550
+START_SPACING_M = 15.0
+"""Distance between generated start points [m] (more than the 10 m protected region)."""
+PORT_BLOCK = 200
+"""Port offsets are multiples of this (a run of up to 200 vehicles per block)."""
+
+
+@dataclass(frozen=True)
+class ClockChoice:
+    """How the world runs: ``lockstep``, ``speedup`` (with ``factor``) or ``realtime``."""
+
+    kind: str
+    factor: float = 1.0
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """Everything :mod:`fleet.launch` starts."""
+
+    out: Path
+    mission: MissionFile
+    mission_path: Path
+    vehicles: int
+    clock: ClockChoice
+    port_offset: int
+    sitl_cmd: list[str]
+    member_cmds: list[list[str]]
+    member_dirs: list[Path]
+    path_duration_s: float
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_port_offset(n: int, first: int = 0) -> int:
+    """The first ``--port-offset`` (multiple of PORT_BLOCK) whose ports are all free now.
+
+    Vehicle i uses API 14580+i (SITL), 14540+i (companion side), GCS 18570+i; one GCS
+    port 14550. With more than 10 vehicles 14540 + i would reach 14550, so the GCS link
+    is turned off for such fleets (see :func:`prepare_run`).
+    """
+    for offset in range(first, 50000 - 20000, PORT_BLOCK):
+        ports = [GCS_REMOTE + offset]
+        for i in range(n):
+            ports += [API_LOCAL + offset + i, API_REMOTE + offset + i, GCS_LOCAL + offset + i]
+        if max(ports) < 65536 and all(_port_free(p) for p in ports):
+            return offset
+    raise ConfigError("<ports>", "", None, f"no free block of UDP ports for {n} vehicles")
+
+
+def free_ports(n: int) -> list[int]:
+    """``n`` distinct free UDP ports on loopback (the swarm links)."""
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+def grid_starts(n: int, start_ne_m: tuple[float, float]) -> np.ndarray:
+    """Start points (n, 2) [m]: member 0 at the troop start, the others on a grid behind
+    it, START_SPACING_M apart (rows of ``ceil(sqrt(n))``)."""
+    cols = max(1, math.ceil(math.sqrt(n)))
+    pts = [(0.0, 0.0)]
+    row = 1
+    while len(pts) < n:
+        for c in range(cols):
+            if len(pts) < n:
+                pts.append((-row * START_SPACING_M, (c - (cols - 1) / 2.0) * START_SPACING_M))
+        row += 1
+    return np.array(pts[:n]) + np.array(start_ne_m)
+
+
+def _mission_with_vehicles(text: str, n: int) -> str:
+    """The mission text with ``[formation] vehicles = n``."""
+    out, in_formation, done = [], False, False
+    for line in text.splitlines():
+        s = line.strip()
+        if s.startswith("["):
+            in_formation = s == "[formation]"
+        if in_formation and not done and re.match(r"vehicles\s*=", s):
+            line = f"vehicles = {n}"
+            done = True
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def _starts_toml(pts: np.ndarray) -> str:
+    lines = ["# start points of this run (sitl-sim --start), mission frame [m]"]
+    for n_m, e_m in pts:
+        lines += ["[[vehicle]]", f"north_m = {n_m:.3f}", f"east_m = {e_m:.3f}", ""]
+    return "\n".join(lines)
+
+
+def _member_toml(i: int, n: int, run: str, clock: ClockChoice, offset: int, swarm: list[int],
+                 airframe: Path, gains: Path, mission: Path) -> str:  # fmt: skip
+    peers = ", ".join(f'"127.0.0.1:{p}"' for j, p in enumerate(swarm) if j != i)
+    control_clock = "wall" if clock.kind == "realtime" else "autopilot"
+    lockstep = "true" if clock.kind == "lockstep" else "false"
+    publish = f'"127.0.0.1:{swarm[i]}"' if n > 1 else '""'
+    return f"""# generated by `fleet run` for member {i} of {n} ({run})
+[vehicle]
+name = "member{i}"
+sysid = {i + 1}
+compid = 191
+
+[autopilot]
+url = "udpout:127.0.0.1:{API_LOCAL + offset + i}"
+profile = "px4"
+
+[thrust]
+airframe = "{airframe}"
+mapping = "max_thrust"
+
+[control]
+gains = "{gains}"
+rate_hz = 50.0
+clock = "{control_clock}"
+lockstep = {lockstep}
+
+[mission]
+file = "{mission}"
+
+[formation]
+role = "{"leader" if i == 0 else "follower"}"
+slot = {i}
+
+[swarm]
+publish = {publish}
+peers = [{peers}]
+
+[failsafe]
+telemetry_stale_s = {1.0 if clock.kind == "realtime" else 2.0}
+on_signal = "land"
+"""
+
+
+def prepare_run(
+    mission_path: Path,
+    out: Path,
+    clock: ClockChoice,
+    vehicles: int | None = None,
+    airframe: Path | None = None,
+    gains: Path | None = None,
+    start_file: Path | None = None,
+) -> RunPlan:
+    """Write the run folder's files (module docstring); ConfigError for a bad mission,
+    a troop size the mission's shapes cannot take, or start points too near an obstacle."""
+    mission_path = Path(mission_path)
+    base = load_mission(mission_path)
+    n = vehicles or (base.formation.vehicles if base.formation is not None else 1)
+    if n < 1:
+        raise ConfigError("<arguments>", "--vehicles", n, "must be at least 1")
+    if base.formation is None and n != 1:
+        raise ConfigError(mission_path, "formation", None,
+                          f"--vehicles {n}: no [formation] table (a one-vehicle mission)")  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    text = mission_path.read_text(encoding="utf-8")
+    if base.formation is not None and n != base.formation.vehicles:
+        text = _mission_with_vehicles(text, n)
+    run_mission = out / "mission.toml"
+    run_mission.write_text(text, encoding="utf-8")
+    try:
+        mission = load_mission(run_mission)
+    except ConfigError as exc:
+        raise ConfigError(mission_path, exc.key, exc.value,
+                          f"with --vehicles {n}: {exc.allowed}") from None  # fmt: skip
+    plan = troop_plan(mission, run_mission) if mission.formation is not None else None
+    shipped = ROOT / "configs" / "fleet" / mission_path.stem / "start.toml"
+    start_src = start_file or (shipped if shipped.is_file() else None)
+    if start_src is not None and _count_vehicles(start_src) == n:
+        shutil.copyfile(start_src, out / "start.toml")
+        pts = _read_starts(start_src)
+    else:
+        start_ne = mission.formation.start_ne_m if mission.formation is not None else (0.0, 0.0)
+        pts = grid_starts(n, (float(start_ne[0]), float(start_ne[1])))
+        (out / "start.toml").write_text(_starts_toml(pts), encoding="utf-8")
+    if plan is not None:
+        for k, o in enumerate(plan.obstacles):
+            c = path_clearance_m(pts, o)
+            if c < plan.safety_distance_m:
+                raise ConfigError(out / "start.toml", "vehicle", None,
+                                  f"a start point is {c:.1f} m from {plan.obstacle_names[k]} "
+                                  f"(safety distance {plan.safety_distance_m:g} m); give "
+                                  "--start with other points")  # fmt: skip
+    offset = free_port_offset(n)
+    swarm = free_ports(n) if n > 1 else [0]
+    airframe = (airframe or ROOT / "configs" / "vehicles" / "x500_quadx.toml").resolve()
+    gains = (gains or ROOT / "configs" / "gains" / "x500_quadx.toml").resolve()
+    member_cmds, member_dirs = [], []
+    for i in range(n):
+        cfg = out / f"member{i}.toml"
+        cfg.write_text(_member_toml(i, n, out.name, clock, offset, swarm, airframe, gains,
+                                    run_mission.resolve()), encoding="utf-8")  # fmt: skip
+        d = out / f"member{i}"
+        member_dirs.append(d)
+        member_cmds.append([sys.executable, "-m", "companion", "--config", str(cfg),
+                            "--run-dir", str(d)])  # fmt: skip
+    sitl_cmd = [
+        sys.executable, "-m", "sitl_sim.cli", "--vehicles", str(n), "--port-offset", str(offset),
+        "--airframe", str(airframe), "--start", str(out / "start.toml"),
+        "--log-dir", str(out / "sitl"), "--clock", clock.kind,
+    ]  # fmt: skip
+    if mission.obstacle:
+        sitl_cmd += ["--world", str(run_mission)]
+    if clock.kind == "speedup":
+        sitl_cmd += ["--speedup", f"{clock.factor:g}"]
+    if n > 10:
+        sitl_cmd.append("--no-gcs-link")  # 14540 + i would reach the GCS port 14550
+    o = mission.origin
+    sitl_cmd += ["--home", f"{o.lat_deg},{o.lon_deg},{o.alt_amsl_m}"]
+    duration = plan.path.duration_s if plan is not None else 120.0
+    return RunPlan(out, mission, run_mission, n, clock, offset, sitl_cmd, member_cmds,
+                   member_dirs, duration)  # fmt: skip
+
+
+def _read_starts(path: Path) -> np.ndarray:
+    import tomllib
+
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    return np.array([[float(v["north_m"]), float(v["east_m"])] for v in data.get("vehicle", [])])
+
+
+def _count_vehicles(path: Path) -> int:
+    try:
+        return len(_read_starts(path))
+    except (OSError, ValueError, KeyError):
+        return -1
