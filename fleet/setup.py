@@ -195,8 +195,8 @@ def prepare_run(
     if n < 1:
         raise ConfigError("<arguments>", "--vehicles", n, "must be at least 1")
     if base.formation is None and n != 1:
-        raise ConfigError(mission_path, "formation", None,
-                          f"--vehicles {n}: no [formation] table (a one-vehicle mission)")  # fmt: skip
+        why = f"--vehicles {n}: no [formation] table (a one-vehicle mission)"
+        raise ConfigError(mission_path, "formation", None, why)
     out.mkdir(parents=True, exist_ok=True)
     text = mission_path.read_text(encoding="utf-8")
     if base.formation is not None and n != base.formation.vehicles:
