@@ -250,8 +250,8 @@ def prepare_run(
         sitl_cmd += ["--speedup", f"{clock.factor:g}"]
     if n > 10:
         sitl_cmd.append("--no-gcs-link")  # 14540 + i would reach the GCS port 14550
-    o = mission.origin
-    sitl_cmd += ["--home", f"{o.lat_deg},{o.lon_deg},{o.alt_amsl_m}"]
+    home = mission.origin
+    sitl_cmd += ["--home", f"{home.lat_deg},{home.lon_deg},{home.alt_amsl_m}"]
     duration = plan.path.duration_s if plan is not None else 120.0
     return RunPlan(out, mission, run_mission, n, clock, offset, sitl_cmd, member_cmds,
                    member_dirs, duration)  # fmt: skip
