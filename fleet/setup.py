@@ -4,8 +4,9 @@ Pure file generation (no processes): :func:`prepare_run` writes into the run fol
 
 - ``mission.toml``: the mission flown (with ``[formation] vehicles`` changed when
   ``--vehicles`` asks for another troop size);
-- ``start.toml``: the SITL's start points (``configs/fleet/<mission>/start.toml`` when it
-  exists for that size, else a grid, see :func:`grid_starts`);
+- ``start.toml``: the SITL's start points (``--start``, or
+  ``configs/fleet/<mission>/start.toml`` when it exists for that size, else the initial
+  slots spread out, see :func:`slot_starts`);
 - ``member<i>.toml``: one companion config per vehicle (PX4 profile, the shipped x500
   airframe and gains unless told otherwise, absolute paths, its ports);
 
@@ -25,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.formation.detour import path_clearance_m
-from companion.formation.plan import troop_plan
+from companion.formation.plan import TroopPlan, troop_plan
 from companion.mission import MissionFile, load_mission
 from uavcore.schema import ConfigError
 
@@ -112,6 +113,19 @@ def grid_starts(n: int, start_ne_m: tuple[float, float]) -> np.ndarray:
                 pts.append((-row * START_SPACING_M, (c - (cols - 1) / 2.0) * START_SPACING_M))
         row += 1
     return np.array(pts[:n]) + np.array(start_ne_m)
+
+
+START_SCALE = 1.5
+"""Generated start points are the initial slots scaled by this about the troop start."""
+
+
+def slot_starts(plan: TroopPlan) -> np.ndarray:
+    """Start points (n, 2) [m]: the initial shape's slots scaled by START_SCALE about the
+    troop start, so members start apart from their slots ("different operating points")
+    and converge without crossing each other's way."""
+    f = plan.spec
+    off = plan.offsets(f.shape, f.spacing_m)[:, :2] * START_SCALE
+    return off + np.array([float(f.start_ne_m[0]), float(f.start_ne_m[1])])
 
 
 def _mission_with_vehicles(text: str, n: int) -> str:
@@ -215,8 +229,7 @@ def prepare_run(
         shutil.copyfile(start_src, out / "start.toml")
         pts = _read_starts(start_src)
     else:
-        start_ne = mission.formation.start_ne_m if mission.formation is not None else (0.0, 0.0)
-        pts = grid_starts(n, (float(start_ne[0]), float(start_ne[1])))
+        pts = slot_starts(plan) if plan is not None else grid_starts(1, (0.0, 0.0))
         (out / "start.toml").write_text(_starts_toml(pts), encoding="utf-8")
     if plan is not None:
         for k, o in enumerate(plan.obstacles):

@@ -32,9 +32,10 @@ the election for good (sticky, so a flickering link cannot make leaders alternat
 (every member knows the path), the others follow it.
 
 Approach: when the target is farther than ``approach_distance_m`` (L) the reference is
-put L from the vehicle towards the target, with ``approach_speed_m_s`` (ramped over the
-second L) added to the feed-forward velocity, so a member far from its slot closes at a
-bounded speed instead of one huge step. The separation term
+put at most L from the vehicle towards the target (less as the approach speed ramps up
+over the second L) with ``approach_speed_m_s`` added to the feed-forward velocity, so a
+member far from its slot closes at that bounded speed instead of one huge step; near a
+peer the approach speed fades out with the separation weight. The separation term
 (:mod:`companion.formation.separation`) is added last, against every peer ever heard
 (stale peers at their last position, at rest), so members keep the protected region even
 while out of position or after a peer's companion has stopped.
@@ -54,7 +55,7 @@ from companion.formation.assignment import assign_slots
 from companion.formation.follower import PeerState, follower_reference
 from companion.formation.leader_loss import LeaderLossAction, elect_leader
 from companion.formation.plan import TroopPlan
-from companion.formation.separation import separation_correction
+from companion.formation.separation import separation_correction, smoothstep_weight
 from companion.formation.shapes import SHAPES, rotate_offsets_ned_m
 from uavcore.rotation import FloatArray
 
@@ -253,7 +254,6 @@ class TroopMember:
 
     def step(self, t_s: float, own: OwnState, peers: Mapping[int, PeerView]) -> MemberOutput:
         """This tick's reference and mode (see the module docstring)."""
-        self._notes = []
         if self._t0 is None:
             self._t0 = t_s
             self._hold_ned_m = np.array(own.pos_ned_m, dtype=float)
@@ -305,7 +305,9 @@ class TroopMember:
             if mode is Mode.HOLD:
                 self._hold_ned_m = np.array(own.pos_ned_m, dtype=float)
             if mode is Mode.LEAD and self._mission_t0 is None:
-                start = self._mission_t if self._mission_t >= 0.0 else 0.0
+                start = 0.0
+                if self._mission_t >= 0.0 and self._mission_t_at is not None:
+                    start = self._mission_t + (t_s - self._mission_t_at)  # up to now
                 self._mission_t0 = t_s - start
             self._mode = mode
         if self._mode is Mode.LEAD and self._mission_t0 is None:
@@ -323,6 +325,7 @@ class TroopMember:
         if finished and self._mode is not Mode.DONE:
             self._notes.append(f"troop mission over at mission time {self._mission_t:.1f} s")
             self._mode = Mode.DONE
+        notes, self._notes = tuple(self._notes), []  # and request_shape's since the last tick
         return MemberOutput(
             reference=ref,
             mode=self._mode,
@@ -332,7 +335,7 @@ class TroopMember:
             land_now=self._mode is Mode.LAND,
             separation_active=active,
             approaching=approaching,
-            notes=tuple(self._notes),
+            notes=notes,
         )
 
     def _run_events(self, t_s: float) -> None:
@@ -414,9 +417,24 @@ class TroopMember:
             return target, False
         u = e / d
         ramp = min(1.0, (d - big_l) / big_l)
-        pos = np.asarray(own.pos_ned_m, dtype=float) + big_l * u
+        # near a peer the separation term decides: the approach speed fades out with its
+        # weight, so the two do not fight (the closing speed would otherwise return)
+        ramp *= 1.0 - self._nearest_weight(own)
+        # the lead shrinks as the approach speed grows, so the law's own pull on the
+        # position error does not add to it: far from the target the closing speed is
+        # approach_speed_m_s (relative to the target's motion), and the reference is
+        # continuous where the approach mode begins (d = L: exactly the target)
+        pos = np.asarray(own.pos_ned_m, dtype=float) + big_l * (1.0 - ramp) * u
         vel = target.vel_ned_m_s + spec.approach_speed_m_s * ramp * u
         return ReferenceSample(pos, vel, np.zeros(3), target.yaw_rad), True
+
+    def _nearest_weight(self, own: OwnState) -> float:
+        """The separation weight [0..1] of the nearest peer ever heard."""
+        if not self._last_seen:
+            return 0.0
+        p = np.asarray(own.pos_ned_m, dtype=float)
+        d = min(float(np.linalg.norm(v.pos_ned_m - p)) for v in self._last_seen.values())
+        return smoothstep_weight(d, self.plan.separation)
 
     def _separate(self, own: OwnState, ref: ReferenceSample) -> tuple[ReferenceSample, bool]:
         timeout = self.plan.spec.leader_timeout_s
