@@ -39,6 +39,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "optimise gains over the nonlinear closed loop and write a gains TOML",
         "companion.tune_command",
     ),
+    "formation": (
+        "ask a troop member to change its formation shape (COMMAND_LONG over the swarm link)",
+        "companion.formation_command",
+    ),
 }
 """Subcommand name -> (help, module). The module defines ``add_arguments(parser)`` and
 ``run(args) -> int``; it is imported only when its command is on the command line, so a
@@ -74,6 +78,14 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         metavar="DIR",
         help="with --config: write the logs here instead of <log dir>/<vehicle>-<time>/",
     )
+    parser.add_argument(
+        "--fault-exit-at",
+        type=float,
+        metavar="T",
+        help="fault injection for regression tests: at loop time T [s] (autopilot time with "
+        "clock 'autopilot') exit at once with status 9 and no safe-state command, as a "
+        "crashed companion would (logs are flushed first)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (help_, module_name) in COMMANDS.items():
         p = sub.add_parser(name, help=help_, description=help_)
@@ -96,7 +108,8 @@ def _main(argv: Sequence[str] | None) -> int:
             parser.error(f"give --config FILE (fly) or a command: {', '.join(COMMANDS)}")
         from companion.runtime.process import run_flight  # pymavlink only for flights
 
-        return run_flight(args.config, check=args.check, run_dir=args.run_dir)
+        return run_flight(args.config, check=args.check, run_dir=args.run_dir,
+                          fault_exit_at_s=args.fault_exit_at)  # fmt: skip
     if args.config is not None or args.check or args.run_dir is not None:
         parser.error(f"--config/--check/--run-dir do not go with '{args.command}'")
     args.argv = argv

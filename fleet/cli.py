@@ -52,6 +52,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--gains", type=Path, help="gains TOML (default for the airframe)")
     r.add_argument("--start", type=Path, help="sitl-sim --start file (default: shipped or grid)")
     r.add_argument("--timeout", type=float, help="wall-time limit [s] (default from the mission)")
+    r.add_argument("--crash", action="append", default=[], metavar="MEMBER@T",
+                   help="fault injection: member MEMBER's companion crashes at its loop time "
+                   "T [s] (companion --fault-exit-at); repeatable")  # fmt: skip
     r.add_argument("--no-report", action="store_true", help="skip the report")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
     rep = sub.add_parser("report", help="(re)build the report of a run folder")
@@ -76,6 +79,18 @@ def _report(run_dir: Path) -> int:
     return EXIT_FAILED
 
 
+def _crash_arg(text: str) -> tuple[int, float]:
+    try:
+        member, t = text.split("@")
+        m, t_s = int(member), float(t)
+        if m < 0 or not t_s >= 0.0:
+            raise ValueError
+    except ValueError:
+        why = "expected MEMBER@T, e.g. 2@60 (member index, loop time in s)"
+        raise ConfigError("<arguments>", "--crash", text, why) from None
+    return m, t_s
+
+
 def _run(args: argparse.Namespace) -> int:
     from fleet.launch import run_fleet
     from fleet.setup import ClockChoice, prepare_run
@@ -92,9 +107,15 @@ def _run(args: argparse.Namespace) -> int:
         clock = ClockChoice("lockstep")
     if args.vehicles is not None and not 1 <= args.vehicles <= 200:
         raise ConfigError("<arguments>", "--vehicles", args.vehicles, "must be in 1..200")
+    crashes = [_crash_arg(c) for c in args.crash]
     out = args.out or Path("runs") / f"{args.mission.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     plan = prepare_run(args.mission, out, clock, args.vehicles, args.airframe, args.gains,
                        args.start)  # fmt: skip
+    if any(m >= plan.vehicles for m, _ in crashes):
+        raise ConfigError("<arguments>", "--crash", args.crash,
+                          f"members are 0..{plan.vehicles - 1}")  # fmt: skip
+    for member, t_s in crashes:
+        plan.member_cmds[member] += ["--fault-exit-at", f"{t_s:g}"]
     sim_estimate = plan.path_duration_s + 60.0  # take-off, settle, landing
     timeout = args.timeout or (sim_estimate + 300.0 if clock.kind == "realtime"
                                else max(600.0, 5.0 * sim_estimate))  # fmt: skip

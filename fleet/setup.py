@@ -32,6 +32,11 @@ from uavcore.schema import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 API_LOCAL, API_REMOTE, GCS_LOCAL, GCS_REMOTE = 14580, 14540, 18570, 14550
+LOCKSTEP_DROP_S = 1.0
+"""sitl-sim --lockstep-timeout: a silent (crashed) companion is dropped after this [s wall]."""
+LOCKSTEP_STALE_S = 3.0
+"""The members' telemetry_stale_s off real time: above LOCKSTEP_DROP_S, so the world's
+pause while a crashed member is dropped does not trip the others' stale failsafe."""
 START_SPACING_M = 15.0
 """Distance between generated start points [m] (more than the 10 m protected region)."""
 PORT_BLOCK = 200
@@ -187,7 +192,7 @@ publish = {publish}
 peers = [{peers}]
 
 [failsafe]
-telemetry_stale_s = {1.0 if clock.kind == "realtime" else 2.0}
+telemetry_stale_s = {1.0 if clock.kind == "realtime" else LOCKSTEP_STALE_S}
 on_signal = "land"
 """
 
@@ -261,6 +266,8 @@ def prepare_run(
         sitl_cmd += ["--world", str(run_mission)]
     if clock.kind == "speedup":
         sitl_cmd += ["--speedup", f"{clock.factor:g}"]
+    if clock.kind == "lockstep":
+        sitl_cmd += ["--lockstep-timeout", f"{LOCKSTEP_DROP_S:g}"]
     if n > 10:
         sitl_cmd.append("--no-gcs-link")  # 14540 + i would reach the GCS port 14550
     home = mission.origin

@@ -312,7 +312,10 @@ class TroopMember:
             self._mode = mode
         if self._mode is Mode.LEAD and self._mission_t0 is None:
             self._mission_t0 = t_s
-        self._leader = leader_id if self._mode in (Mode.LEAD, Mode.FOLLOW) else None
+        new_leader = leader_id if self._mode in (Mode.LEAD, Mode.FOLLOW) else None
+        if new_leader != self._leader and self._mode is Mode.FOLLOW and mode is self._mode:
+            self._notes.append(f"now following member {new_leader}")
+        self._leader = new_leader
         self._update_mission_time(t_s, leader_view if self._mode is not Mode.LEAD else None)
         if self._mode is Mode.LEAD:
             self._run_events(t_s)

@@ -21,9 +21,10 @@ Wire thrust (:class:`ControlStep`):
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NoReturn
 
 import numpy as np
 
@@ -50,6 +51,8 @@ if TYPE_CHECKING:
 
 STATUS_PERIOD_S = 5.0
 """A status line every this many seconds of loop time."""
+FAULT_EXIT_CODE = 9
+"""Exit status of ``--fault-exit-at`` (a simulated crash)."""
 MAX_IDLE_WAIT_S = 0.1
 """Longest wall wait for a tick before the failsafe checks run again [s]."""
 
@@ -121,6 +124,7 @@ class FlightLoop:
         lockstep: bool = False,
         silent_limit_s: float = 10.0,
         troop: TroopRuntime | None = None,
+        fault_exit_at_s: float | None = None,
     ) -> None:
         self.link = link
         self.ticker = ticker
@@ -133,11 +137,21 @@ class FlightLoop:
         self.lockstep = lockstep
         self.silent_limit_s = silent_limit_s
         self.troop = troop
+        self.fault_exit_at_s = fault_exit_at_s
         self.last_tick: Tick | None = None
         self._next_hb = -math.inf
         self._next_status = 0.0
         self._mode_seen: tuple[int | None, bool] | None = None
         self._texts_seen = 0
+
+    def _crash(self, tick: Tick) -> NoReturn:
+        """``--fault-exit-at``: exit like a crashed process (no safe state, no summary)."""
+        self.logs.error(f"fault injection: exiting with status {FAULT_EXIT_CODE} at "
+                        f"{tick.t_s:.2f} s, as a crash would (nothing commanded)")  # fmt: skip
+        self.logs.close()
+        if self.troop is not None:
+            self.troop.close()
+        os._exit(FAULT_EXIT_CODE)
 
     def _heartbeat(self, tick: Tick | None) -> None:
         if self.lockstep and tick is None:
@@ -169,6 +183,8 @@ class FlightLoop:
             if tick is not None:
                 self.last_tick = tick
                 last_tick_wall = time.monotonic()
+                if self.fault_exit_at_s is not None and tick.t_s >= self.fault_exit_at_s:
+                    self._crash(tick)
             elif snap.position_wall_s is None:  # stale detection needs a first position
                 seq.silent(time.monotonic() - last_tick_wall, self.silent_limit_s)
             t_now = (

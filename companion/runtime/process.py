@@ -155,7 +155,12 @@ def _troop(cfg: LoadedConfig, frame: NedFrame, logs: RunLogs, run_dir: Path) -> 
     )  # fmt: skip
 
 
-def run_flight(config_path: str | Path, check: bool = False, run_dir: Path | None = None) -> int:
+def run_flight(
+    config_path: str | Path,
+    check: bool = False,
+    run_dir: Path | None = None,
+    fault_exit_at_s: float | None = None,
+) -> int:
     """Fly (or ``check``) with the config at ``config_path``; returns the exit status.
 
     Raises :class:`uavcore.schema.ConfigError` for a bad config (before any traffic).
@@ -242,7 +247,7 @@ def run_flight(config_path: str | Path, check: bool = False, run_dir: Path | Non
             loop = FlightLoop(link, ticker, seq, control, guard, monitor, logs, frame_of,
                               lockstep=spec.control.lockstep,
                               silent_limit_s=spec.failsafe.connect_timeout_s,
-                              troop=troop)  # fmt: skip
+                              troop=troop, fault_exit_at_s=fault_exit_at_s)  # fmt: skip
             code = loop.run()
             reason = seq.exit_reason
             t_end = loop.last_tick.t_s if loop.last_tick else None
