@@ -11,6 +11,10 @@
   values bytewise into the float field, ArduPilot casts (checklist 4.5).
 - tlog: every message in and out, as pymavlink's own tlogs (8-byte big-endian Unix
   time in microseconds, then the frame), readable by mavlogdump and MAVExplorer.
+- Signing (``signing_key``): every outgoing frame is signed (link_id 0, pymavlink's
+  wall-clock timestamp), and pymavlink's own incoming check drops every frame that is
+  not correctly signed, except RADIO_STATUS (as PX4 and ArduPilot accept it from
+  radios); a dropped frame is BAD_DATA to us and counted by ``mav.signing``.
 
 ``udpin`` waits for the autopilot to speak first (as MAVSDK's ``udpin://``): writes
 before the first received datagram go nowhere. ``udpout`` speaks first (our heartbeat
@@ -47,10 +51,17 @@ MAV_CMD_REQUEST_MESSAGE = 512
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
+MAVLINK_MSG_ID_RADIO_STATUS = 109
+SIGNING_LINK_ID = 0
 MAV_PARAM_TYPE_INT32 = 6
 ATTITUDE_TYPE_MASK = 7
 """SET_ATTITUDE_TARGET type_mask: ignore the body rates (attitude quaternion + thrust)."""
 FORCE_DISARM_MAGIC = 21196.0
+
+
+def _allow_unsigned(mav: Any, msgid: int) -> bool:
+    """pymavlink's callback for frames without a valid signature: only RADIO_STATUS."""
+    return msgid == MAVLINK_MSG_ID_RADIO_STATUS
 
 
 class PymavlinkLink:
@@ -63,6 +74,7 @@ class PymavlinkLink:
         baud: serial baud rate [bit/s] (serial URLs only).
         compid: our component id (191).
         tlog_path: write the tlog here (None: no tlog).
+        signing_key: 32-byte MAVLink 2 signing key (sign and verify), or None (unsigned).
     """
 
     def __init__(
@@ -74,13 +86,17 @@ class PymavlinkLink:
         baud: int = 921600,
         compid: int = 191,
         tlog_path: Path | None = None,
+        signing_key: bytes | None = None,
     ) -> None:
+        if signing_key is not None and len(signing_key) != 32:
+            raise ValueError(f"signing key must be 32 bytes, got {len(signing_key)}")
         self.url = url
         self.sysid = sysid
         self.compid = compid
         self.profile = profile
         self.baud = baud
         self.tlog_path = tlog_path
+        self.signing_key = signing_key
         self._conn: Any = None
         self._tlog: BinaryIO | None = None
         self._telemetry = MavlinkTelemetry(sysid)
@@ -108,6 +124,13 @@ class PymavlinkLink:
         except Exception as exc:  # pymavlink raises OSError, SerialException, ...
             raise ConnectionError(f"cannot open {self.url}: {exc}") from None
         self._conn.mav.robust_parsing = True
+        if self.signing_key is not None:
+            self._conn.setup_signing(
+                self.signing_key,
+                sign_outgoing=True,
+                allow_unsigned_callback=_allow_unsigned,
+                link_id=SIGNING_LINK_ID,
+            )
         self._conn.mav.set_send_callback(self._on_send)
         if self.tlog_path is not None:
             self._tlog = self.tlog_path.open("wb")

@@ -20,6 +20,10 @@ timestamp (pymavlink records the timestamp before comparing signatures):
 - replay: a timestamp not above the last good one for (link_id, sysid, compid);
 - stale: a new stream more than 60 s behind our timestamp.
 
+The raw-frame check itself is :class:`uavcore.signing.FrameVerifier` (shared with the
+companion's swarm link); this module adds the vehicle's outgoing timestamp, the
+pymavlink encoders it keeps signing, and the unsigned-message allowlist.
+
 ``SETUP_SIGNING`` (256) changes the key at run time; an all-zero key with a zero
 timestamp disables signing. When signing is on, only a signed SETUP_SIGNING gets
 here, so disabling needs the current key (PX4 behaviour).
@@ -27,20 +31,25 @@ here, so disabling needs the current key (PX4 behaviour).
 
 from __future__ import annotations
 
-import hashlib
-import time
 from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from uavcore.signing import SigningError, key_from_text, load_key  # noqa: F401 (re-exported)
+from uavcore.signing import (  # noqa: F401 (re-exported: sitl_sim's public names)
+    IFLAG_SIGNED,
+    NEW_STREAM_WINDOW,
+    SIGNATURE_LEN,
+    SIGNING_EPOCH_UNIX_S,
+    FrameVerifier,
+    SigningError,
+    Verdict,
+    key_from_text,
+    load_key,
+    signature_timestamp,
+    wall_timestamp,
+)
 
-SIGNING_EPOCH_UNIX_S = 1_420_070_400
-"""2015-01-01T00:00:00Z, the signing timestamp's origin."""
-NEW_STREAM_WINDOW = 6_000_000
-"""A new stream may be at most 60 s (in 10 us units) behind our timestamp."""
 ALWAYS_UNSIGNED_OK = frozenset(
     {
         mavlink2.MAVLINK_MSG_ID_RADIO_STATUS,
@@ -49,13 +58,6 @@ ALWAYS_UNSIGNED_OK = frozenset(
         mavlink2.MAVLINK_MSG_ID_COLLISION,
     }
 )
-SIGNATURE_LEN = 13
-IFLAG_SIGNED = 0x01
-
-
-def wall_timestamp() -> int:
-    """Signing timestamp now: wall clock in 10 us units since 2015-01-01."""
-    return int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
 
 
 @dataclass(frozen=True)
@@ -77,31 +79,20 @@ class SigningConfig:
         return SigningConfig(load_key(path))
 
 
-class Verdict(StrEnum):
-    """What the signature check decided for one incoming frame."""
-
-    OFF = "off"
-    """signing disabled: accepted"""
-    GOOD = "good"
-    UNSIGNED_ALLOWED = "unsigned_allowed"
-    UNSIGNED = "unsigned"
-    BAD_SIGNATURE = "bad_signature"
-    REPLAY = "replay"
-    STALE = "stale"
-
-    @property
-    def accepted(self) -> bool:
-        return self in (Verdict.OFF, Verdict.GOOD, Verdict.UNSIGNED_ALLOWED)
-
-
 class SigningState:
     """The vehicle's key, outgoing timestamp and per-stream incoming timestamps."""
 
     def __init__(self, config: SigningConfig | None) -> None:
-        self.key: bytes | None = config.key if config is not None else None
+        self._verifier = FrameVerifier(
+            config.key if config is not None else None, ALWAYS_UNSIGNED_OK
+        )
         self.timestamp = wall_timestamp()
-        self._streams: dict[tuple[int, int, int], int] = {}
         self._encoders: list[tuple[mavlink2.MAVLink, int]] = []
+
+    @property
+    def key(self) -> bytes | None:
+        """The current key (None: signing off)."""
+        return self._verifier.key
 
     @property
     def enabled(self) -> bool:
@@ -124,8 +115,7 @@ class SigningState:
 
     def set_key(self, key: bytes | None, initial_timestamp: int = 0) -> None:
         """Change the key (None disables); ``initial_timestamp`` in 10 us units since 2015."""
-        self.key = key
-        self._streams.clear()
+        self._verifier.reset(key)
         self.timestamp = max(wall_timestamp(), int(initial_timestamp))
         for mav, link_id in self._encoders:
             mav.signing.timestamp = 0
@@ -135,29 +125,14 @@ class SigningState:
         """Verify one complete incoming frame (CRC already good)."""
         if self.key is None:
             return Verdict.OFF
-        signed = len(frame) > SIGNATURE_LEN and frame[0] == 0xFD and frame[2] & IFLAG_SIGNED
-        if not signed:
-            return Verdict.UNSIGNED_ALLOWED if msgid in ALWAYS_UNSIGNED_OK else Verdict.UNSIGNED
-        link_id = frame[-13]
-        ts = int.from_bytes(frame[-12:-6], "little")
-        digest = hashlib.sha256(self.key + bytes(frame[:-6])).digest()[:6]
-        if digest != bytes(frame[-6:]):
-            if msgid in ALWAYS_UNSIGNED_OK:
-                return Verdict.UNSIGNED_ALLOWED
-            return Verdict.BAD_SIGNATURE
-        stream = (link_id, sysid, compid)
-        last = self._streams.get(stream)
-        if last is not None:
-            if ts <= last:
-                return Verdict.REPLAY
-        elif ts + NEW_STREAM_WINDOW < self._current_timestamp():
-            return Verdict.STALE
-        self._streams[stream] = ts
-        if ts > self.timestamp:
-            self.timestamp = ts
-            for mav, _ in self._encoders:
-                mav.signing.timestamp = max(mav.signing.timestamp, ts)
-        return Verdict.GOOD
+        verdict = self._verifier.check(frame, msgid, sysid, compid, self._current_timestamp())
+        if verdict is Verdict.GOOD:
+            ts = signature_timestamp(frame)
+            if ts > self.timestamp:
+                self.timestamp = ts
+                for mav, _ in self._encoders:
+                    mav.signing.timestamp = max(mav.signing.timestamp, ts)
+        return verdict
 
     def _current_timestamp(self) -> int:
         cur = self.timestamp

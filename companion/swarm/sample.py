@@ -1,0 +1,158 @@
+"""One member's published state (:class:`SwarmSample`) and a reconfiguration command.
+
+Pure: dataclasses and range checks, no I/O. A sample is validated when it is built, so
+one that exists is always fit to publish and to use: every float finite, every code in
+range (limits below). The link builds received samples through the same constructor and
+drops (and counts) those that raise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from companion.formation.shapes import SHAPES
+from companion.swarm.codes import BYTE_MAX, DECISION_MAX, GENERATION_MAX
+
+MAX_DISTANCE_M = 100_000.0
+"""A sample farther than this from the mission origin is out of range [m]."""
+MAX_SPEED_M_S = 300.0
+"""Per-axis velocity limit [m/s] (GLOBAL_POSITION_INT carries int16 cm/s: 327.67 m/s)."""
+MAX_ANGLE_RAD = 2.0 * math.pi
+"""Attitude angles beyond +-2 pi are out of range [rad]."""
+MAX_RATE_RAD_S = 100.0
+"""Yaw rates beyond this are out of range [rad/s]."""
+MAX_STAMP_MS = 0xFFFFFFFF
+"""time_boot_ms is uint32 [ms]."""
+MAV_STATE_MAX = 8
+"""MAV_STATE values are 0 (UNINIT) .. 8 (FLIGHT_TERMINATION)."""
+MAX_SPACING_M = 1000.0
+"""Largest formation spacing a command may ask for [m]."""
+
+FloatArray = NDArray[np.float64]
+
+
+def _vector3(name: str, value: ArrayLike) -> FloatArray:
+    v = np.array(value, dtype=float).reshape(-1)
+    if v.shape != (3,):
+        raise ValueError(f"{name} must have shape (3,), got {np.shape(value)}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be finite, got {v.tolist()}")
+    v.setflags(write=False)
+    return v
+
+
+def _in_range(name: str, value: int, lo: int, hi: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or not lo <= value <= hi:
+        raise ValueError(f"{name} must be an integer {lo}..{hi}, got {value!r}")
+
+
+def _finite(name: str, value: float, limit: float) -> None:
+    if not (math.isfinite(value) and abs(value) <= limit):
+        raise ValueError(f"{name} must be finite and within +-{limit:g}, got {value!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class SwarmSample:
+    """One member's state at one autopilot time, as carried by the swarm link.
+
+    Attributes:
+        sysid: the member's MAVLink system id, 1..255; 0 is allowed for our own sample
+            (the link publishes with its own sysid; received samples always carry one).
+        stamp_ms: the autopilot's time_boot_ms of the state [ms], 0..2**32-1.
+        pos_ned_m: (3,) position in the mission NED frame [m], within MAX_DISTANCE_M.
+        vel_ned_m_s: (3,) velocity in the mission NED frame [m/s], each axis within
+            MAX_SPEED_M_S.
+        roll_rad, pitch_rad, yaw_rad: attitude, Z-Y-X Euler [rad], yaw 0 = north.
+        yaw_rate_rad_s: yaw rate [rad/s].
+        member: the member's identity (its config [formation] slot), 0..255.
+        slot: its current formation slot, 0..255.
+        phase: flight phase code, 0..255 (:class:`companion.swarm.codes.PhaseCode`).
+        decision: decision code, 0..127 (:class:`companion.swarm.codes.DecisionCode`).
+        shape_code: index into :data:`companion.formation.shapes.SHAPES`.
+        shape_generation: formation generation, 0..65535.
+        mission_t_s: mission time [s], >= 0 in the mission, -1.0 outside.
+        health: a MAV_STATE value, 0..8.
+        received_wall_s: ``time.monotonic()`` at receipt [s] (0 for our own samples).
+
+    The arrays are read-only copies. Equality is identity (arrays do not compare as bool).
+    """
+
+    sysid: int
+    stamp_ms: int
+    pos_ned_m: FloatArray
+    vel_ned_m_s: FloatArray
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    yaw_rate_rad_s: float
+    member: int
+    slot: int
+    phase: int
+    decision: int
+    shape_code: int
+    shape_generation: int
+    mission_t_s: float
+    health: int
+    received_wall_s: float = field(default=0.0)
+
+    def __post_init__(self) -> None:
+        _in_range("sysid", self.sysid, 0, BYTE_MAX)
+        _in_range("stamp_ms", self.stamp_ms, 0, MAX_STAMP_MS)
+        pos = _vector3("pos_ned_m", self.pos_ned_m)
+        if float(np.linalg.norm(pos)) > MAX_DISTANCE_M:
+            raise ValueError(f"pos_ned_m is more than {MAX_DISTANCE_M:g} m from the origin")
+        vel = _vector3("vel_ned_m_s", self.vel_ned_m_s)
+        if float(np.max(np.abs(vel))) > MAX_SPEED_M_S:
+            raise ValueError(f"vel_ned_m_s must be within +-{MAX_SPEED_M_S:g} m/s per axis")
+        object.__setattr__(self, "pos_ned_m", pos)
+        object.__setattr__(self, "vel_ned_m_s", vel)
+        for name in ("roll_rad", "pitch_rad", "yaw_rad"):
+            _finite(name, getattr(self, name), MAX_ANGLE_RAD)
+        _finite("yaw_rate_rad_s", self.yaw_rate_rad_s, MAX_RATE_RAD_S)
+        for name in ("member", "slot", "phase"):
+            _in_range(name, getattr(self, name), 0, BYTE_MAX)
+        _in_range("decision", self.decision, 0, DECISION_MAX)
+        _in_range("shape_code", self.shape_code, 0, len(SHAPES) - 1)
+        _in_range("shape_generation", self.shape_generation, 0, GENERATION_MAX)
+        t = self.mission_t_s
+        if not (math.isfinite(t) and (t >= 0.0 or t == -1.0)):
+            raise ValueError(f"mission_t_s must be >= 0 or -1.0 (outside the mission), got {t!r}")
+        _in_range("health", self.health, 0, MAV_STATE_MAX)
+        if not math.isfinite(self.received_wall_s):
+            raise ValueError("received_wall_s must be finite")
+
+
+@dataclass(frozen=True)
+class ShapeCommand:
+    """A formation reconfiguration received on the swarm link (COMMAND_LONG MAV_CMD_USER_1).
+
+    Attributes:
+        shape_code: index into :data:`companion.formation.shapes.SHAPES`.
+        spacing_m: new spacing [m]; 0 = keep the current spacing.
+        sender_sysid, sender_compid: who sent it (the COMMAND_ACK goes back to them).
+        address: the (host, port) it came from (the ACK is sent there).
+    """
+
+    shape_code: int
+    spacing_m: float
+    sender_sysid: int
+    sender_compid: int
+    address: tuple[str, int]
+
+    @property
+    def shape(self) -> str:
+        """The shape's name."""
+        return SHAPES[self.shape_code]
+
+
+def shape_params_error(param1: float, param2: float) -> str | None:
+    """Why (param1 = shape code, param2 = spacing [m]) is not a valid command, or None."""
+    if not math.isfinite(param1) or param1 != int(param1) or not 0 <= param1 < len(SHAPES):
+        return f"formation: shape code {param1!r} is not 0..{len(SHAPES) - 1} ({', '.join(SHAPES)})"
+    if not math.isfinite(param2) or not 0.0 <= param2 <= MAX_SPACING_M:
+        return f"formation: spacing {param2!r} m is not 0..{MAX_SPACING_M:g} m (0 = keep)"
+    return None
