@@ -34,11 +34,18 @@ the election for good (sticky, so a flickering link cannot make leaders alternat
 Approach: when the target is farther than ``approach_distance_m`` (L) the reference is
 put at most L from the vehicle towards the target (less as the approach speed ramps up
 over the second L) with ``approach_speed_m_s`` added to the feed-forward velocity, so a
-member far from its slot closes at that bounded speed instead of one huge step; near a
-peer the approach speed fades out with the separation weight. The separation term
+member far from its slot closes at that bounded speed instead of one huge step. Near a
+peer (within the separation reach plus STEER_BAND_M) the part of the approach direction
+that points at the peer is removed, so the member slides round it instead of pushing
+against the separation term. The separation term
 (:mod:`companion.formation.separation`) is added last, against every peer ever heard
 (stale peers at their last position, at rest), so members keep the protected region even
-while out of position or after a peer's companion has stopped.
+while out of position or after a peer's companion has stopped. The leader's term acts
+only within LEADER_MARGIN_M of the protected region: the followers give way.
+
+Limitation: members keep their configured slots at the start (no re-assignment), so a
+follower that starts on the far side of the formation goes round the others, which takes
+longer (tests/data/formation_thresholds.toml, "crossing").
 """
 
 from __future__ import annotations
@@ -46,7 +53,7 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -55,10 +62,15 @@ from companion.formation.assignment import assign_slots
 from companion.formation.follower import PeerState, follower_reference
 from companion.formation.leader_loss import LeaderLossAction, elect_leader
 from companion.formation.plan import TroopPlan
-from companion.formation.separation import separation_correction, smoothstep_weight
+from companion.formation.separation import separation_correction
 from companion.formation.shapes import SHAPES, rotate_offsets_ned_m
 from uavcore.rotation import FloatArray
 
+LEADER_MARGIN_M = 1.0
+"""The leader's separation term acts only this close to the protected region [m]: the
+followers give way (their full margin), so the leader's path is not pushed about."""
+STEER_BAND_M = 5.0
+"""Beyond the separation reach, the approach steers round a peer over this band [m]."""
 ACC_ESTIMATE_LIMIT_M_S2 = 5.0
 """Bound of a peer's acceleration estimated from its last two velocities [m/s^2]."""
 ACC_ESTIMATE_MAX_GAP_S = 0.5
@@ -418,11 +430,10 @@ class TroopMember:
         big_l = spec.approach_distance_m
         if d <= big_l:
             return target, False
-        u = e / d
         ramp = min(1.0, (d - big_l) / big_l)
-        # near a peer the separation term decides: the approach speed fades out with its
-        # weight, so the two do not fight (the closing speed would otherwise return)
-        ramp *= 1.0 - self._nearest_weight(own)
+        u = e / d
+        steered = (1.0 - ramp) * u + ramp * self._around_peers(own, u)  # exact at d = L
+        u = steered / max(float(np.linalg.norm(steered)), 1e-9)
         # the lead shrinks as the approach speed grows, so the law's own pull on the
         # position error does not add to it: far from the target the closing speed is
         # approach_speed_m_s (relative to the target's motion), and the reference is
@@ -431,13 +442,34 @@ class TroopMember:
         vel = target.vel_ned_m_s + spec.approach_speed_m_s * ramp * u
         return ReferenceSample(pos, vel, np.zeros(3), target.yaw_rad), True
 
-    def _nearest_weight(self, own: OwnState) -> float:
-        """The separation weight [0..1] of the nearest peer ever heard."""
+    def _around_peers(self, own: OwnState, u: FloatArray) -> FloatArray:
+        """Approach direction ``u`` (unit) steered round the nearest peer near the
+        separation reach: the part of ``u`` towards the peer is removed, fully from the
+        reach inwards and fading out over STEER_BAND_M beyond it, so a member whose slot
+        lies beyond a peer slides round it (keeping right when it heads straight at it)
+        instead of stalling against the separation term or closing on the peer."""
         if not self._last_seen:
-            return 0.0
+            return u
         p = np.asarray(own.pos_ned_m, dtype=float)
-        d = min(float(np.linalg.norm(v.pos_ned_m - p)) for v in self._last_seen.values())
-        return smoothstep_weight(d, self.plan.separation)
+        near = min(self._last_seen.values(), key=lambda v: float(np.linalg.norm(v.pos_ned_m - p)))
+        rel = near.pos_ned_m - p
+        dist = float(np.linalg.norm(rel))
+        reach = self.plan.separation.activation_distance_m
+        x = (reach + STEER_BAND_M - dist) / STEER_BAND_M  # 0 at reach + band, 1 at reach
+        w = 1.0 if x >= 1.0 else (0.0 if x <= 0.0 else x * x * (3.0 - 2.0 * x))
+        if w == 0.0 or dist < 1e-9:
+            return u
+        n = rel / dist
+        towards = float(u @ n)
+        if towards <= 0.0:
+            return u
+        v = u - w * towards * n
+        norm = float(np.linalg.norm(v))
+        if norm < 0.3:  # straight at the peer: go round on the right of the line of sight
+            right = np.array([-n[1], n[0], 0.0])
+            v = v + (0.3 - norm) * (right / max(float(np.linalg.norm(right)), 1e-9))
+            norm = float(np.linalg.norm(v))
+        return v / norm
 
     def _separate(self, own: OwnState, ref: ReferenceSample) -> tuple[ReferenceSample, bool]:
         timeout = self.plan.spec.leader_timeout_s
@@ -451,7 +483,10 @@ class TroopMember:
                 vel.append(np.zeros(3))
         if not pos:
             return ref, False
-        c = separation_correction(own.pos_ned_m, pos, self.plan.separation, own.vel_ned_m_s, vel)
+        params = self.plan.separation
+        if self._mode is Mode.LEAD:  # the followers give way; the leader only at the limit
+            params = replace(params, margin_m=min(params.margin_m, LEADER_MARGIN_M))
+        c = separation_correction(own.pos_ned_m, pos, params, own.vel_ned_m_s, vel)
         if not c.active:
             return ref, False
         return ReferenceSample(ref.pos_ned_m + c.dpos_ned_m, ref.vel_ned_m_s + c.dvel_ned_m_s,

@@ -16,6 +16,7 @@ is wider is refused (:meth:`TroopPlan.shape_problem`).
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -152,7 +153,11 @@ def troop_plan(m: MissionFile, source: str | Path = "<mission>") -> TroopPlan:
 
 
 def _named(msg: str, m: MissionFile) -> str:
-    for k, o in enumerate(m.obstacle):
-        if o.name:
-            msg = msg.replace(f"obstacle {k}", f"obstacle {k} ('{o.name}')")
+    def label(k: int) -> str:
+        name = m.obstacle[k].name if k < len(m.obstacle) else ""
+        return f"{k} ('{name}')" if name else str(k)
+
+    msg = re.sub(r"\bobstacles (\d+) and (\d+)\b",
+                 lambda g: f"obstacles {label(int(g[1]))} and {label(int(g[2]))}", msg)  # fmt: skip
+    msg = re.sub(r"\bobstacle (\d+)\b", lambda g: f"obstacle {label(int(g[1]))}", msg)
     return msg + " (the troop path starts at [formation] start_ne_m, take-off height)"

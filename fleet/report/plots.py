@@ -1,0 +1,559 @@
+"""The report's figures (PNG, 150 dpi): the paper's Figs 2-10, 13-14 and two safety plots.
+
+Conventions: time axes are **mission time** [s] (0 = the leader's first mission tick,
+take-off negative); X = north, Y = east, altitude = -down (mission frame NED). Plan views
+put north on the horizontal axis (the paper's X) and east on the vertical axis (its Y),
+equal scale. The *safety region* drawn round an obstacle is the set of points within the
+safety distance s_d of the rectangle (the rectangle grown by s_d, rounded corners): what
+every member must stay out of. Detour circles (radius r_c + s_d + extent + margin) are
+dashed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Polygon, Rectangle
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+from companion.formation.detour import RectangleObstacle
+from fleet.report.flight import Flight, FloatArray
+from fleet.report.logs import RunFolder
+from fleet.report.metrics import pair_distances_m, rect_distance_m
+
+DPI = 150
+REF_DT_S = 0.1
+"""Sampling of the planned troop path for the plots [s]."""
+
+
+@dataclass(frozen=True)
+class FigureFile:
+    """A written figure: file, title (naming the paper figure) and a caption (how to read it)."""
+
+    path: Path
+    title: str
+    caption: str
+
+
+@dataclass(frozen=True)
+class _Ref:
+    """The planned troop path P(t) sampled in mission time."""
+
+    t_s: FloatArray
+    pos_ned_m: FloatArray
+    vel_ned_m_s: FloatArray
+
+
+def _colour(k: int) -> Any:
+    return plt.get_cmap("tab10")(k % 10)
+
+
+def _name(run: RunFolder, i: int, flight: Flight) -> str:
+    m = run.members[i].member
+    led = np.any(flight.leader == i)
+    return f"member {m}" + (" (leader)" if led and i == _main_leader(flight) else "")
+
+
+def _main_leader(flight: Flight) -> int:
+    lead = flight.leader[flight.leader >= 0]
+    return int(np.bincount(lead).argmax()) if len(lead) else 0
+
+
+def _reference(run: RunFolder) -> _Ref | None:
+    if run.plan is None:
+        return None
+    ref = run.plan.path.reference
+    t = np.arange(0.0, run.plan.path.duration_s + REF_DT_S, REF_DT_S)
+    samples = [ref.sample(float(x)) for x in t]
+    return _Ref(
+        t, np.array([s.pos_ned_m for s in samples]), np.array([s.vel_ned_m_s for s in samples])
+    )
+
+
+def _bypass_windows(run: RunFolder, ref: _Ref | None) -> list[tuple[float, float]]:
+    """Mission-time intervals [s] where the planned path runs on a detour circle."""
+    if ref is None or run.plan is None or not run.plan.path.circles:
+        return []
+    on = np.zeros(len(ref.t_s), dtype=bool)
+    for c in run.plan.path.circles:
+        d = np.hypot(ref.pos_ned_m[:, 0] - c.centre_ne_m[0], ref.pos_ned_m[:, 1] - c.centre_ne_m[1])
+        on |= d <= c.radius_m + 0.5
+    out: list[tuple[float, float]] = []
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        out.append((float(ref.t_s[a]), float(ref.t_s[b - 1])))
+    return out
+
+
+def _shade(ax: Axes, windows: list[tuple[float, float]], colour: str, label: str) -> None:
+    for k, (a, b) in enumerate(windows):
+        ax.axvspan(a, b, color=colour, alpha=0.15, lw=0, label=label if k == 0 else None)
+
+
+def _save(fig: Figure, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
+def _leader_series(flight: Flight, axis: int) -> FloatArray:
+    k = len(flight.t_s)
+    li = np.maximum(flight.leader, 0)
+    v = np.stack([m.pos_ned_m[:, axis] for m in flight.members])[li, np.arange(k)]
+    return np.where(flight.leader >= 0, v, np.nan)
+
+
+def _leader_axes(run: RunFolder, flight: Flight, ref: _Ref | None, out: Path) -> list[FigureFile]:
+    files = []
+    specs = [
+        (0, 2, "X (north)", "X north [m]", 1.0),
+        (1, 3, "Y (east)", "Y east [m]", 1.0),
+        (2, 4, "Z (altitude)", "altitude Z = -down [m]", -1.0),
+    ]
+    mission = flight.leader >= 0
+    tm = flight.mission_t_s
+    handovers = tm[1:][
+        (np.diff(flight.leader) != 0) & (flight.leader[1:] >= 0) & (flight.leader[:-1] >= 0)
+    ]
+    for axis, fig_no, what, ylabel, sign in specs:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        if ref is not None:
+            ax.plot(
+                ref.t_s,
+                sign * ref.pos_ned_m[:, axis],
+                "k--",
+                lw=1.0,
+                zorder=3,
+                label="troop path P(t) (reference)",
+            )
+        y = _leader_series(flight, axis)
+        ax.plot(tm[mission], sign * y[mission], color=_colour(0), lw=2.2, label="leader (flown)")
+        for k, t in enumerate(handovers):
+            ax.axvline(t, color="r", ls=":", label="leader change" if k == 0 else None)
+        ax.set_xlabel("mission time [s]")
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"Fig {fig_no}: leader {what} against the reference")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best")
+        name = f"fig{fig_no:02d}_leader_{'xyz'[axis]}.png"
+        _save(fig, out / name)
+        note = " Z is the altitude, -down in the NED mission frame." if axis == 2 else ""
+        files.append(
+            FigureFile(
+                out / name,
+                f"Fig {fig_no}: leader {what} against the reference",
+                f"The leader's {what} position (solid) and the planned troop path "
+                f"(dashed) over mission time.{note} The paper shows the leader "
+                "following the step inputs, then the parabolic path, with a small "
+                "lag at the steps; the two curves should overlap except for that "
+                "lag.",
+            )
+        )
+    return files
+
+
+def _safety_polygon(o: RectangleObstacle, sd: float, n: int = 16) -> FloatArray:
+    """The rectangle grown by ``sd`` [m] (rounded corners) as (north, east) vertices."""
+    pts = []
+    corners = [
+        (o.north_max_m, o.east_max_m, 0.0),
+        (o.north_min_m, o.east_max_m, 90.0),
+        (o.north_min_m, o.east_min_m, 180.0),
+        (o.north_max_m, o.east_min_m, 270.0),
+    ]
+    for cn, ce, a0 in corners:
+        for a in np.radians(np.linspace(a0, a0 + 90.0, n)):
+            pts.append((cn + sd * math.cos(a), ce + sd * math.sin(a)))
+    return np.array(pts)
+
+
+def _obstacles_2d(ax: Axes, run: RunFolder) -> None:
+    plan = run.plan
+    if plan is None:
+        return
+    sd = plan.safety_distance_m
+    for k, (o, name) in enumerate(zip(plan.obstacles, plan.obstacle_names, strict=True)):
+        first = k == 0
+        poly = _safety_polygon(o, sd)
+        ax.add_patch(
+            Polygon(
+                poly,
+                closed=True,
+                fc="orange",
+                alpha=0.15,
+                ec="orange",
+                label=f"safety region (obstacle + s_d = {sd:g} m)" if first else None,
+            )
+        )
+        ax.add_patch(
+            Rectangle(
+                (o.north_min_m, o.east_min_m),
+                o.north_max_m - o.north_min_m,
+                o.east_max_m - o.east_min_m,
+                fc="0.35",
+                ec="k",
+                label="obstacle" if first else None,
+            )
+        )
+        ax.annotate(name, o.centre_ne_m, ha="center", va="center", color="w", fontsize=7)
+    for k, c in enumerate(plan.path.circles):
+        ax.add_patch(
+            Circle(
+                c.centre_ne_m,
+                c.radius_m,
+                fill=False,
+                ls="--",
+                ec="tab:red",
+                label="detour circle" if k == 0 else None,
+            )
+        )
+
+
+def _paths_2d(run: RunFolder, flight: Flight, ref: _Ref | None, out: Path) -> FigureFile:
+    s = flight.safety
+    fig, ax = plt.subplots(figsize=(10, 6))
+    _obstacles_2d(ax, run)
+    if ref is not None:
+        ax.plot(ref.pos_ned_m[:, 0], ref.pos_ned_m[:, 1], "k:", lw=1.2, label="troop path P(t)")
+    for i in range(len(s.pos_ned_m)):
+        p = np.where(s.airborne[i][:, None], s.pos_ned_m[i], np.nan)
+        ax.plot(p[:, 0], p[:, 1], color=_colour(i), lw=1.3, label=_name(run, i, flight))
+        good = np.flatnonzero(s.airborne[i])
+        if len(good):
+            ax.plot(*p[good[0], :2], "o", color=_colour(i), ms=5)
+            ax.plot(*p[good[-1], :2], "x", color=_colour(i), ms=6)
+    _formation_snapshots(ax, flight)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("X north [m]")
+    ax.set_ylabel("Y east [m]")
+    title = "Fig 5 (and Fig 13 in plan view): troop paths in 2-D"
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    path = out / "fig05_paths_2d.png"
+    _save(fig, path)
+    return FigureFile(
+        path,
+        title,
+        "Plan view, north on the horizontal axis (the paper's X) and east vertical "
+        "(Y), equal scale; o marks take-off, x landing, grey triangles the troop "
+        "every 20 s of mission time. Obstacles are filled, their safety regions "
+        "(points within s_d of the rectangle) shaded and the detour circles "
+        "dashed. The paper's troop follows the path in formation and bypasses "
+        "each obstacle on a half circle, every member outside the safety regions.",
+    )
+
+
+def _formation_snapshots(ax: Axes, flight: Flight, every_s: float = 20.0) -> None:
+    s = flight.safety
+    if len(s.pos_ned_m) < 3:
+        return
+    tm = s.mission_t_s
+    lead = flight.leader >= 0
+    if not np.any(lead):
+        return
+    end = float(flight.mission_t_s[lead][-1])
+    for k, t in enumerate(np.arange(0.0, end, every_s)):
+        j = int(np.argmin(np.abs(tm - t)))
+        if not np.all(s.airborne[:, j]):
+            continue
+        p = s.pos_ned_m[:, j, :2]
+        ax.add_patch(
+            Polygon(
+                p,
+                closed=True,
+                fill=False,
+                ec="0.5",
+                lw=0.8,
+                label="troop every 20 s" if k == 0 else None,
+            )
+        )
+
+
+def _box(o: RectangleObstacle, top_m: float) -> list[list[tuple[float, float, float]]]:
+    n0, n1, e0, e1 = o.north_min_m, o.north_max_m, o.east_min_m, o.east_max_m
+    c = [(n0, e0), (n1, e0), (n1, e1), (n0, e1)]
+    faces = [[(n, e, 0.0) for n, e in c], [(n, e, top_m) for n, e in c]]
+    for a, b in zip(c, c[1:] + c[:1], strict=True):
+        faces.append(
+            [(a[0], a[1], 0.0), (b[0], b[1], 0.0), (b[0], b[1], top_m), (a[0], a[1], top_m)]
+        )
+    return faces
+
+
+def _box_aspect_3d(ax: Any) -> None:
+    """Equal north and east scale; altitude stretched to 40 % of the larger plan range."""
+    (x0, x1), (y0, y1) = ax.get_xlim3d(), ax.get_ylim3d()
+    dx, dy = max(x1 - x0, 1.0), max(y1 - y0, 1.0)
+    ax.set_box_aspect((dx, dy, 0.4 * max(dx, dy)))
+
+
+def _paths_3d(run: RunFolder, flight: Flight, ref: _Ref | None, out: Path) -> FigureFile:
+    s = flight.safety
+    fig = plt.figure(figsize=(9, 7))
+    ax: Any = fig.add_subplot(projection="3d")
+    if run.plan is not None:
+        for o, spec in zip(run.plan.obstacles, run.mission.obstacle, strict=True):
+            ax.add_collection3d(
+                Poly3DCollection(
+                    _box(o, min(spec.height_m, 200.0)), fc="0.4", ec="k", alpha=0.35, lw=0.5
+                )
+            )
+        if ref is not None and len(ref.pos_ned_m):
+            z = float(-np.median(ref.pos_ned_m[:, 2]))
+            a = np.linspace(0.0, 2 * math.pi, 120)
+            for k, c in enumerate(run.plan.path.circles):
+                ax.plot(
+                    c.centre_ne_m[0] + c.radius_m * np.cos(a),
+                    c.centre_ne_m[1] + c.radius_m * np.sin(a),
+                    z,
+                    "--",
+                    color="tab:red",
+                    lw=0.8,
+                    label="detour circle" if k == 0 else None,
+                )
+    if ref is not None:
+        ax.plot(
+            ref.pos_ned_m[:, 0],
+            ref.pos_ned_m[:, 1],
+            -ref.pos_ned_m[:, 2],
+            "k:",
+            lw=1.0,
+            label="troop path P(t)",
+        )
+    for i in range(len(s.pos_ned_m)):
+        p = np.where(s.airborne[i][:, None], s.pos_ned_m[i], np.nan)
+        ax.plot(p[:, 0], p[:, 1], -p[:, 2], color=_colour(i), lw=1.2, label=_name(run, i, flight))
+    if run.plan is not None and run.plan.obstacles:
+        ax.plot([], [], "s", color="0.4", alpha=0.6, label="obstacle (up to its height)")
+    _box_aspect_3d(ax)
+    ax.set_xlabel("X north [m]")
+    ax.set_ylabel("Y east [m]")
+    ax.set_zlabel("altitude -down [m]")
+    has_obs = run.plan is not None and bool(run.plan.obstacles)
+    title = "Fig 6 / Fig 13: troop paths in 3-D" if has_obs else "Fig 6: troop paths in 3-D"
+    ax.set_title(title)
+    ax.legend(loc="upper left", fontsize=8)
+    path = out / "fig06_paths_3d.png"
+    _save(fig, path)
+    return FigureFile(
+        path,
+        title,
+        "The members' flown paths in 3-D (X north, Y east, altitude = -down), with "
+        "the obstacles as boxes up to their height and the detour circles dashed at "
+        "the path's altitude. The paper (Figs 6 and 13) shows the troop climbing to "
+        "the path and keeping its triangle while it flies round the obstacles at "
+        "constant altitude.",
+    )
+
+
+def _separation(
+    run: RunFolder, flight: Flight, band_m: float, metrics: dict[str, Any], out: Path
+) -> list[FigureFile]:
+    files = []
+    tm = flight.mission_t_s
+    k = len(tm)
+    li = np.maximum(flight.leader, 0)
+    lpos = np.stack([m.pos_ned_m for m in flight.members])[li, np.arange(k)]
+    for axis, fig_no, what in ((0, 7, "X (north)"), (1, 8, "Y (east)")):
+        fig, ax = plt.subplots(figsize=(8, 4.5))
+        for i, m in enumerate(flight.members):
+            follow = np.isfinite(flight.desired_ned_m[i][:, axis])
+            if not np.any(follow):
+                continue
+            sep = np.where(follow, m.pos_ned_m[:, axis] - lpos[:, axis], np.nan)
+            des = flight.desired_ned_m[i][:, axis]
+            c = _colour(i)
+            ax.plot(tm, sep, color=c, lw=1.3, label=f"member {m.member} - leader")
+            ax.plot(
+                tm, des, color=c, ls="--", lw=1.0, label=f"member {m.member} desired (slot offset)"
+            )
+            ax.fill_between(
+                tm,
+                des - band_m,
+                des + band_m,
+                color=c,
+                alpha=0.15,
+                lw=0,
+                label=f"desired ± {band_m:g} m",
+            )
+            conv = metrics["followers"].get(f"member{m.member}", {}).get("convergence_time_s")
+            if conv is not None:
+                ax.axvline(conv, color=c, ls=":", lw=1.0)
+        _shade(ax, flight.transitions_s, "tab:purple", "shape change (skipped)")
+        ax.set_xlabel("mission time [s]")
+        ax.set_ylabel(f"separation in {what} [m]")
+        title = f"Fig {fig_no}: leader-follower separation in {what}"
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+        name = f"fig{fig_no:02d}_separation_{'xy'[axis]}.png"
+        _save(fig, out / name)
+        files.append(
+            FigureFile(
+                out / name,
+                title,
+                f"Each follower's position minus the leader's in {what} (solid), "
+                "its slot offset (dashed, 10 m in magnitude for the paper's "
+                f"troop) and the ± {band_m:g} m band of "
+                "criteria.separation_error_max_m; dotted verticals mark the "
+                "convergence times. The paper shows both followers converging "
+                "to the 10 m separation and keeping it.",
+            )
+        )
+    return files
+
+
+def _velocities(run: RunFolder, flight: Flight, ref: _Ref | None, out: Path) -> list[FigureFile]:
+    files = []
+    tm = flight.mission_t_s
+    bypass = _bypass_windows(run, ref)
+    air = flight.safety
+    for axis, fig_no, what in ((0, 9, "Vx (north)"), (1, 10, "Vy (east)")):
+        fig, ax = plt.subplots(figsize=(8, 4.5))
+        _shade(ax, bypass, "tab:orange", "path on a detour circle")
+        if ref is not None:
+            ax.plot(
+                ref.t_s,
+                ref.vel_ned_m_s[:, axis],
+                "k--",
+                lw=0.9,
+                zorder=3,
+                label="troop path velocity",
+            )
+        for i, m in enumerate(flight.members):
+            up = np.interp(flight.t_s, air.t_s, air.airborne[i].astype(float)) > 0.5
+            v = np.where(up, m.vel_ned_m_s[:, axis], np.nan)
+            ax.plot(tm, v, color=_colour(i), lw=1.1, label=_name(run, i, flight))
+        ax.set_xlabel("mission time [s]")
+        ax.set_ylabel(f"{what} [m/s]")
+        title = f"Fig {fig_no} (and Fig 14): velocity {what} of every member"
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+        name = f"fig{fig_no:02d}_velocity_{'xy'[axis]}.png"
+        _save(fig, out / name)
+        files.append(
+            FigureFile(
+                out / name,
+                title,
+                f"Every member's {what} over the airborne flight, with the planned "
+                "path's velocity dashed and the obstacle bypasses shaded. The "
+                "paper shows the followers' velocities converging to the leader's "
+                "(Figs 9-10) and settling back after each bypass (Fig 14).",
+            )
+        )
+    return files
+
+
+def _distance(
+    run: RunFolder, flight: Flight, limit_m: float | None, out: Path
+) -> FigureFile | None:
+    s = flight.safety
+    pairs = pair_distances_m(s.pos_ned_m, s.airborne)
+    if not pairs:
+        return None
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    stack = np.stack(list(pairs.values()))
+    with np.errstate(all="ignore"):
+        low = np.where(
+            np.all(np.isnan(stack), axis=0),
+            np.nan,
+            np.nanmin(np.where(np.isnan(stack), np.inf, stack), axis=0),
+        )
+    for (i, j), d in pairs.items():
+        ax.plot(
+            s.mission_t_s,
+            d,
+            lw=0.8,
+            alpha=0.6,
+            label=f"members {run.members[i].member}-{run.members[j].member}",
+        )
+    ax.plot(s.mission_t_s, low, "k", lw=1.5, label="minimum over pairs")
+    if limit_m is not None:
+        ax.axhline(limit_m, color="r", ls="--", label=f"protected region {limit_m:g} m")
+    ax.set_xlabel("mission time [s]")
+    ax.set_ylabel("inter-vehicle distance (3-D) [m]")
+    title = "Minimum inter-vehicle distance (protected region)"
+    ax.set_title(title)
+    ax.set_ylim(bottom=0.0)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    path = out / "min_distance.png"
+    _save(fig, path)
+    return FigureFile(
+        path,
+        title,
+        f"3-D distance between every pair of members while both are airborne "
+        f"({s.source}); the black curve is the smallest. It must stay above the "
+        "red protected-region line (the paper's 10 m between followers and "
+        "leader).",
+    )
+
+
+def _clearance(run: RunFolder, flight: Flight, limit_m: float, out: Path) -> FigureFile | None:
+    plan = run.plan
+    if plan is None or not plan.obstacles:
+        return None
+    s = flight.safety
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for k, (o, name) in enumerate(zip(plan.obstacles, plan.obstacle_names, strict=True)):
+        per = np.stack(
+            [
+                np.where(s.airborne[i], rect_distance_m(s.pos_ned_m[i], o), np.inf)
+                for i in range(len(s.pos_ned_m))
+            ]
+        )
+        low = per.min(axis=0)
+        low = np.where(np.isfinite(low), low, np.nan)
+        ax.plot(s.mission_t_s, low, color=_colour(k), lw=1.3, label=f"{name} (closest member)")
+    ax.axhline(limit_m, color="r", ls="--", label=f"safety distance {limit_m:g} m")
+    ax.set_xlabel("mission time [s]")
+    ax.set_ylabel("plan-view clearance [m]")
+    ax.set_ylim(0.0, max(4.0 * limit_m, 10.0))
+    title = "Clearance from each obstacle (safety region)"
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    path = out / "clearance.png"
+    _save(fig, path)
+    return FigureFile(
+        path,
+        title,
+        "Plan-view distance from each obstacle's rectangle to the closest airborne "
+        "member (axis cut at four times the safety distance). It must stay above "
+        "the red line: the paper's 20 m safety region, kept by every member "
+        "during the bypass.",
+    )
+
+
+def write_figures(
+    run: RunFolder, flight: Flight, metrics: dict[str, Any], limits: dict[str, Any], out: Path
+) -> list[FigureFile]:
+    """Write every figure into ``out``; ``limits`` are the resolved thresholds
+    (:func:`fleet.report.checks.thresholds`)."""
+    out.mkdir(parents=True, exist_ok=True)
+    ref = _reference(run)
+    files = _leader_axes(run, flight, ref, out)
+    files.append(_paths_2d(run, flight, ref, out))
+    files.append(_paths_3d(run, flight, ref, out))
+    band = float(limits["separation_error_max_m"])
+    if any(np.any(np.isfinite(d[:, 0])) for d in flight.desired_ned_m):
+        files.extend(_separation(run, flight, band, metrics, out))
+    files.extend(_velocities(run, flight, ref, out))
+    extra = [
+        _distance(run, flight, limits["min_distance_m"] or None, out),
+        _clearance(run, flight, float(limits["min_clearance_m"]), out),
+    ]
+    files.extend(f for f in extra if f is not None)
+    return files
