@@ -198,6 +198,7 @@ def run_flight(
             baud=spec.autopilot.baud,
             compid=spec.vehicle.compid,
             tlog_path=logs.tlog_path,
+            signing_key=cfg.autopilot_signing_key,
         )
         link_log = "mavlink.tlog"
     monitor = FailsafeMonitor(profile, spec.failsafe.telemetry_stale_s)

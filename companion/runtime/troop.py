@@ -236,6 +236,7 @@ class TroopRuntime:
                     shape_generation=m.generation,
                     mission_t_s=mission_t,
                     health=health,
+                    spacing_m=float(m.spacing_m),
                 )
             )
             self.samples_sent += 1
@@ -294,6 +295,6 @@ def _view(s: SwarmSample, age_s: float) -> PeerView:
         mode=s.decision,
         shape_code=s.shape_code,
         generation=s.shape_generation,
-        spacing_m=float(getattr(s, "spacing_m", 0.0)),
+        spacing_m=s.spacing_m,
         mission_t_s=s.mission_t_s,
     )

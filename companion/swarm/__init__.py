@@ -12,7 +12,8 @@ sample's ``stamp_ms``, the autopilot's time of the state):
 
 1. ``ATTITUDE``: roll, pitch, yaw [rad], yawspeed [rad/s] (rollspeed, pitchspeed 0:
    not carried).
-2. ``NAMED_VALUE_FLOAT`` ``"mission_t"``: mission time [s], -1.0 outside the mission.
+2. ``NAMED_VALUE_FLOAT`` ``"mission_t"``: mission time [s], -1.0 outside the mission;
+   then ``NAMED_VALUE_FLOAT`` ``"fm_spacing"``: the formation spacing [m] (optional).
 3. ``NAMED_VALUE_INT`` ``"fm_status"``: ``phase | slot << 8 | member << 16 |
    decision << 24`` (:mod:`companion.swarm.codes`).
 4. ``NAMED_VALUE_INT`` ``"fm_shape"``: ``shape_code | generation << 8``.

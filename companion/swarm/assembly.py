@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from typing import Generic, TypeVar
 
 from companion.swarm.codes import FmShape, FmStatus, unpack_shape, unpack_status
-from companion.swarm.sample import MAV_STATE_MAX, SwarmSample
+from companion.swarm.sample import MAV_STATE_MAX, MAX_SPACING_M, SwarmSample
 from companion.swarm.wire import GlobalPositionFields, decode_position
 from uavcore.geo import NedFrame
 
@@ -70,6 +70,7 @@ class _Parts(Generic[T]):
 class _Sender:
     attitude: _Parts[AttitudePart] = field(default_factory=_Parts)
     mission_t: _Parts[float] = field(default_factory=_Parts)
+    spacing: _Parts[float] = field(default_factory=_Parts)
     status: _Parts[FmStatus] = field(default_factory=_Parts)
     shape: _Parts[FmShape] = field(default_factory=_Parts)
     health: int = 0
@@ -110,6 +111,14 @@ class SampleAssembler:
             raise ValueError(f"mission_t = {value!r} is neither >= 0 nor -1")
         parts.add(stamp_ms, value)
 
+    def on_spacing(self, sysid: int, stamp_ms: int, value: float) -> None:
+        """NAMED_VALUE_FLOAT ``fm_spacing`` [m]: the formation spacing, 0..MAX_SPACING_M."""
+        parts = self._sender(sysid).spacing
+        if not (math.isfinite(value) and 0.0 <= value <= MAX_SPACING_M):
+            parts.add(stamp_ms, None)
+            raise ValueError(f"fm_spacing = {value!r} is not in 0..{MAX_SPACING_M:g} m")
+        parts.add(stamp_ms, value)
+
     def on_status(self, sysid: int, stamp_ms: int, value: int) -> None:
         """NAMED_VALUE_INT ``fm_status``."""
         parts = self._sender(sysid).status
@@ -144,6 +153,10 @@ class SampleAssembler:
         mission_t = s.mission_t.pick(stamp, "mission_t")
         status = s.status.pick(stamp, "fm_status")
         shape = s.shape.pick(stamp, "fm_shape")
+        try:
+            spacing = s.spacing.pick(stamp, "fm_spacing")
+        except IncompleteSampleError:
+            spacing = 0.0  # optional: a sender that does not send it flies the mission's
         pos, vel = decode_position(gpi, self.frame)
         return SwarmSample(
             sysid=sysid,
@@ -163,4 +176,5 @@ class SampleAssembler:
             mission_t_s=mission_t,
             health=s.health,
             received_wall_s=received_wall_s,
+            spacing_m=spacing,
         )

@@ -46,6 +46,7 @@ from companion.swarm.messages import (  # noqa: F401 (MAV_RESULT_* re-exported f
     MAV_RESULT_DENIED,
     MAV_RESULT_UNSUPPORTED,
     NAME_FM_SHAPE,
+    NAME_FM_SPACING,
     NAME_FM_STATUS,
     NAME_MISSION_T,
     heartbeat,
@@ -374,6 +375,8 @@ class SwarmLink:
                 asm.on_heartbeat(sysid, int(msg.system_status))
             elif kind == "NAMED_VALUE_FLOAT" and _name(msg.name) == NAME_MISSION_T:
                 asm.on_mission_t(sysid, int(msg.time_boot_ms), float(msg.value))
+            elif kind == "NAMED_VALUE_FLOAT" and _name(msg.name) == NAME_FM_SPACING:
+                asm.on_spacing(sysid, int(msg.time_boot_ms), float(msg.value))
             elif kind == "NAMED_VALUE_INT" and _name(msg.name) == NAME_FM_STATUS:
                 asm.on_status(sysid, int(msg.time_boot_ms), int(msg.value))
             elif kind == "NAMED_VALUE_INT" and _name(msg.name) == NAME_FM_SHAPE:

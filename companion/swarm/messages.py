@@ -29,6 +29,7 @@ MAV_SEVERITY_WARNING = 4
 MAV_SEVERITY_INFO = 6
 STATUSTEXT_LEN = 50
 NAME_MISSION_T = "mission_t"
+NAME_FM_SPACING = "fm_spacing"
 NAME_FM_STATUS = "fm_status"
 NAME_FM_SHAPE = "fm_shape"
 
@@ -61,7 +62,7 @@ def global_position(f: GlobalPositionFields) -> Any:
 
 
 def state_messages(s: SwarmSample, frame: NedFrame) -> list[Any]:
-    """The five messages of one publish, in wire order (GLOBAL_POSITION_INT last)."""
+    """The six messages of one publish, in wire order (GLOBAL_POSITION_INT last)."""
     stamp = int(s.stamp_ms)
     status = pack_status(s.phase, s.slot, s.member, s.decision)
     gpi = encode_position(stamp, s.pos_ned_m, s.vel_ned_m_s, s.yaw_rad, frame)
@@ -70,6 +71,7 @@ def state_messages(s: SwarmSample, frame: NedFrame) -> list[Any]:
             stamp, s.roll_rad, s.pitch_rad, s.yaw_rad, 0.0, 0.0, s.yaw_rate_rad_s
         ),
         mavlink2.MAVLink_named_value_float_message(stamp, NAME_MISSION_T.encode(), s.mission_t_s),
+        mavlink2.MAVLink_named_value_float_message(stamp, NAME_FM_SPACING.encode(), s.spacing_m),
         mavlink2.MAVLink_named_value_int_message(stamp, NAME_FM_STATUS.encode(), status),
         mavlink2.MAVLink_named_value_int_message(
             stamp, NAME_FM_SHAPE.encode(), pack_shape(s.shape_code, s.shape_generation)

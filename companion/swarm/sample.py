@@ -77,6 +77,7 @@ class SwarmSample:
         mission_t_s: mission time [s], >= 0 in the mission, -1.0 outside.
         health: a MAV_STATE value, 0..8.
         received_wall_s: ``time.monotonic()`` at receipt [s] (0 for our own samples).
+        spacing_m: the formation's slot spacing [m] (0 = not sent: the mission's).
 
     The arrays are read-only copies. Equality is identity (arrays do not compare as bool).
     """
@@ -98,6 +99,7 @@ class SwarmSample:
     mission_t_s: float
     health: int
     received_wall_s: float = field(default=0.0)
+    spacing_m: float = field(default=0.0)
 
     def __post_init__(self) -> None:
         _in_range("sysid", self.sysid, 0, BYTE_MAX)
@@ -122,6 +124,8 @@ class SwarmSample:
         if not (math.isfinite(t) and (t >= 0.0 or t == -1.0)):
             raise ValueError(f"mission_t_s must be >= 0 or -1.0 (outside the mission), got {t!r}")
         _in_range("health", self.health, 0, MAV_STATE_MAX)
+        if not (math.isfinite(self.spacing_m) and 0.0 <= self.spacing_m <= MAX_SPACING_M):
+            raise ValueError(f"spacing_m must be in 0..{MAX_SPACING_M:g} m, got {self.spacing_m!r}")
         if not math.isfinite(self.received_wall_s):
             raise ValueError("received_wall_s must be finite")
 

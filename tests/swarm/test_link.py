@@ -23,7 +23,7 @@ def test_two_links_exchange_samples(links) -> None:
     pa, pb = free_port(), free_port()
     a = links(pa, [pb], sysid=1)
     b = links(pb, [pa], sysid=2)
-    sa = make_sample(1, 1000)
+    sa = make_sample(1, 1000, spacing_m=15.0)
     sb = make_sample(2, 2000, pos_ned_m=np.array([-950.7, 1203.3, -120.0]), mission_t_s=-1.0)
     a.publish(sa)
     b.publish(sb)
@@ -34,14 +34,15 @@ def test_two_links_exchange_samples(links) -> None:
         assert float(np.linalg.norm(got.pos_ned_m - sent.pos_ned_m)) < 0.02
         assert float(np.max(np.abs(got.vel_ned_m_s - sent.vel_ned_m_s))) <= 0.01
         assert got.stamp_ms == sent.stamp_ms and got.received_wall_s > 0.0
-        for name in ("roll_rad", "pitch_rad", "yaw_rad", "yaw_rate_rad_s", "mission_t_s"):
+        for name in ("roll_rad", "pitch_rad", "yaw_rad", "yaw_rate_rad_s", "mission_t_s",
+                     "spacing_m"):  # fmt: skip
             assert getattr(got, name) == pytest.approx(getattr(sent, name), abs=1e-6)
         for name in ("member", "slot", "phase", "decision", "shape_code", "shape_generation"):
             assert getattr(got, name) == getattr(sent, name)
         assert got.health == sent.health  # from the first publish's HEARTBEAT
     assert b.peer_ids() == [1] and a.peer_ids() == [2]
     assert b.counters["rx_samples"] == 1 and b.counters["rx_bad"] == 0
-    assert a.counters["tx_messages"] == 6  # HEARTBEAT + the five
+    assert a.counters["tx_messages"] == 7  # HEARTBEAT + the six
     age = b.age_s(1)
     assert age is not None and 0.0 <= age < 2.0
 
@@ -53,7 +54,7 @@ def test_publish_rate_and_history(links) -> None:
     for k in range(5):
         a.publish(make_sample(1, 1000 + 100 * k, slot=k))
     assert pump(b, lambda: b.counters["rx_samples"] == 5)
-    assert a.counters["tx_messages"] == 1 + 5 * 5  # one HEARTBEAT in the first second
+    assert a.counters["tx_messages"] == 1 + 5 * 6  # one HEARTBEAT in the first second
     assert [s.stamp_ms for s in b.history(1)] == [1200, 1300, 1400]
     assert b.latest(1).slot == 4
     assert b.latest(1, before_stamp_ms=1400).stamp_ms == 1300
@@ -70,17 +71,18 @@ def test_heartbeat_fields(links, fake_peers) -> None:
     parser = mavlink2.MAVLink(None)
     msgs = parser.parse_buffer(peer.recv())
     assert [m.get_type() for m in msgs] == [
-        "HEARTBEAT", "ATTITUDE", "NAMED_VALUE_FLOAT", "NAMED_VALUE_INT", "NAMED_VALUE_INT",
-        "GLOBAL_POSITION_INT",
+        "HEARTBEAT", "ATTITUDE", "NAMED_VALUE_FLOAT", "NAMED_VALUE_FLOAT", "NAMED_VALUE_INT",
+        "NAMED_VALUE_INT", "GLOBAL_POSITION_INT",
     ]  # fmt: skip
     hb = msgs[0]
     assert (hb.type, hb.autopilot, hb.base_mode, hb.system_status) == (18, 8, 1, 3)
-    assert hb.custom_mode == pack_status(6, 2, 1, 1) == msgs[3].value
+    assert hb.custom_mode == pack_status(6, 2, 1, 1) == msgs[4].value
     assert {m.get_srcSystem() for m in msgs} == {1} and {m.get_srcComponent() for m in msgs} == {
         191
     }
     assert {m.time_boot_ms for m in msgs[1:]} == {1000}
-    assert (msgs[2].name, msgs[3].name, msgs[4].name) == ("mission_t", "fm_status", "fm_shape")
+    names = ("mission_t", "fm_spacing", "fm_status", "fm_shape")
+    assert tuple(m.name for m in msgs[2:6]) == names
     assert msgs[0].get_msgbuf()[0] == 0xFD  # MAVLink 2
 
 
@@ -202,7 +204,7 @@ def test_tlog_has_every_frame(links, tmp_path: Path) -> None:
         assert msg.get_srcSystem() in (1, 2)
         i += 8 + length
         n += 1
-    assert n == 12 and all(t > 1.6e15 for t in times)  # 6 sent, 6 received; Unix us
+    assert n == 14 and all(t > 1.6e15 for t in times)  # 7 sent, 7 received; Unix us
 
 
 def test_sample_received_time_is_the_poll_time(links) -> None:
