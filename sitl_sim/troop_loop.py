@@ -59,8 +59,8 @@ class TroopResult:
 
     Attributes:
         t_s: (k,) [s]; pos_ned_m, vel_ned_m_s, ref_pos_ned_m: (k, n, 3) [m, m/s, m];
-        mode: (k, n) Mode ints; mission_t_s: (k, n) [s]; slot: (k, n).
-        leader: (k,) member id the last non-lead member follows (-1 none).
+        mode: (k, n) Mode ints; mission_t_s: (k, n) [s]; slot: (k, n);
+        in_transition: (k, n) a shape change is running for that member.
         notes: (t_s, member, text) log lines.
         commands: (t_s, shape, refusal or None).
         finished_at_s: per member, the time its mission ended (nan if it did not).
@@ -74,6 +74,7 @@ class TroopResult:
     mode: np.ndarray
     mission_t_s: np.ndarray
     slot: np.ndarray
+    in_transition: np.ndarray
     notes: list[tuple[float, int, str]]
     commands: list[tuple[float, str, str | None]]
     finished_at_s: np.ndarray
@@ -160,6 +161,7 @@ def simulate_troop(
     rec_mode = np.zeros((n_ticks, n), dtype=int)
     rec_mt = np.full((n_ticks, n), -1.0)
     rec_slot = np.zeros((n_ticks, n), dtype=int)
+    rec_tr = np.zeros((n_ticks, n), dtype=bool)
     notes: list[tuple[float, int, str]] = []
     cmd_log: list[tuple[float, str, str | None]] = []
     finished = np.full(n, np.nan)
@@ -235,6 +237,7 @@ def simulate_troop(
                         del inbox[i][0]
             rec_p[k, i], rec_v[k, i], rec_r[k, i] = p[i], v[i], ref.pos_ned_m
             rec_slot[k, i] = members[i].slot
+            rec_tr[k, i] = members[i].in_transition(t)
             o, pstates[i] = pos.step(pos_params, pstates[i], pos.PositionInput(p[i], v[i], ref),
                                      dt_pos)  # fmt: skip
             setpoints[i] = o.setpoint
@@ -273,6 +276,7 @@ def simulate_troop(
         mode=rec_mode[:k],
         mission_t_s=rec_mt[:k],
         slot=rec_slot[:k],
+        in_transition=rec_tr[:k],
         notes=notes,
         commands=cmd_log,
         finished_at_s=finished,

@@ -77,6 +77,17 @@ ACC_ESTIMATE_MAX_GAP_S = 0.5
 """Samples farther apart than this [s] give no acceleration estimate (zero)."""
 
 
+MIN_JERK_PEAK_SPEED = 1.875
+"""Peak speed of a minimum-jerk move of length D over T: 1.875 D / T."""
+
+
+def transition_duration_s(travel_m: float, min_duration_s: float, speed_m_s: float) -> float:
+    """Duration [s] of a shape change whose longest slot move is ``travel_m`` [m]: at least
+    ``min_duration_s``, and long enough that the slot never moves faster than the approach
+    speed ``speed_m_s`` [m/s] (so members track it instead of falling behind)."""
+    return max(min_duration_s, MIN_JERK_PEAK_SPEED * travel_m / speed_m_s)
+
+
 class Mode(enum.IntEnum):
     """A member's mode (module docstring); the int is the swarm link's ``decision``."""
 
@@ -159,6 +170,7 @@ class _Transition:
     t0_s: float
     old_m: FloatArray  # (n, 3) offsets per member at the start
     new_m: FloatArray  # (n, 3) offsets per member at the end
+    duration_s: float
 
 
 class TroopMember:
@@ -212,7 +224,7 @@ class TroopMember:
         tr = self._transition
         if tr is None:
             return self._member_off, np.zeros_like(self._member_off)
-        s, ds, _ = min_jerk(t_s - tr.t0_s, self.plan.spec.transition_s)
+        s, ds, _ = min_jerk(t_s - tr.t0_s, tr.duration_s)
         if s >= 1.0:
             self._member_off = tr.new_m
             self._transition = None
@@ -230,12 +242,16 @@ class TroopMember:
         a = assign_slots(cur, slots, leader_member=leader)
         self.slot_of_member = list(a.slot_of_member)
         new = slots[np.array(a.slot_of_member)]
-        self._transition = _Transition(t_s, cur.copy(), new)
+        travel = float(np.max(np.linalg.norm(new - cur, axis=1)))
+        duration = transition_duration_s(travel, self.plan.spec.transition_s,
+                                         self.plan.spec.approach_speed_m_s)  # fmt: skip
+        self._transition = _Transition(t_s, cur.copy(), new, duration)
         old = (self.shape, self.spacing_m)
         self.shape, self.spacing_m, self.generation = shape, spacing_m, generation
         self._notes.append(
             f"formation: {old[0]} ({old[1]:g} m) -> {shape} ({spacing_m:g} m), generation "
-            f"{generation}, own slot {self.slot}, travel {a.total_distance_m:.1f} m in all"
+            f"{generation}, own slot {self.slot}, travel {a.total_distance_m:.1f} m in all, "
+            f"{duration:.1f} s"
         )
 
     def request_shape(self, shape: str, spacing_m: float, t_s: float) -> str | None:

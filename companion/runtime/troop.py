@@ -51,7 +51,7 @@ MAV_STATE_CRITICAL = 5
 
 _CSV_FIELDS = (
     "t_s", "stamp_ms", "phase", "mode", "leader", "mission_t_s", "slot", "shape",
-    "generation", "spacing_m", "peers_fresh", "separation_active", "approaching",
+    "generation", "spacing_m", "peers_fresh", "separation_active", "approaching", "transition",
     "ref_n_m", "ref_e_m", "ref_d_m",
 )  # fmt: skip
 
@@ -247,7 +247,8 @@ class TroopRuntime:
                 f"{tick.t_s:.3f}", tick.stamp_ms, phase_code, out.mode.name.lower(),
                 "" if out.leader is None else out.leader, f"{out.mission_t_s:.3f}", m.slot,
                 m.shape, m.generation, f"{m.spacing_m:g}", fresh, int(out.separation_active),
-                int(out.approaching), f"{r[0]:.3f}", f"{r[1]:.3f}", f"{r[2]:.3f}",
+                int(out.approaching), int(m.in_transition(tick.t_s)), f"{r[0]:.3f}",
+                f"{r[1]:.3f}", f"{r[2]:.3f}",
             ])  # fmt: skip
             self.last = None
 

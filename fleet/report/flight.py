@@ -342,6 +342,9 @@ def _transitions(
     if run.plan is None:
         return []
     dur = run.plan.spec.transition_s
+    logged = _logged_transitions(run, start_s, shifts)
+    if logged is not None:
+        return logged
     starts = [float(e.t_s) for e in run.plan.spec.events]
     for m in run.members:
         if m.troop is None or m.troop.rows < 2:
@@ -355,6 +358,34 @@ def _transitions(
             windows[-1] = (windows[-1][0], max(windows[-1][1], a + dur))
         else:
             windows.append((a, a + dur))
+    return windows
+
+
+def _logged_transitions(
+    run: RunFolder, start_s: float, shifts: dict[int, float]
+) -> list[tuple[float, float]] | None:
+    """Windows [mission s] where any member's troop.csv says a shape change is running
+    (its ``transition`` column: the member's own, possibly stretched, duration); None
+    when no troop.csv has that column (older logs: fall back to ``transition_s``)."""
+    spans: list[tuple[float, float]] = []
+    found = False
+    for m in run.members:
+        if m.troop is None or m.troop.rows < 2 or not m.troop.has("transition"):
+            continue
+        found = True
+        flag = _int_col(m.troop, "transition") > 0
+        t = _troop_t(m, shifts.get(m.member, 0.0)) - start_s
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], flag.astype(int), [0]])))
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            spans.append((float(t[a]), float(t[min(b, len(t) - 1)])))
+    if not found:
+        return None
+    windows: list[tuple[float, float]] = []
+    for a, b in sorted(spans):
+        if windows and a <= windows[-1][1]:
+            windows[-1] = (windows[-1][0], max(windows[-1][1], b))
+        else:
+            windows.append((a, b))
     return windows
 
 

@@ -289,9 +289,17 @@ def test_request_shape_accepted_and_refused(plan: TroopPlan) -> None:
     # The accepted change is logged on the next tick.
     out = leader.step(1.02, _own(pos[0]), {})
     assert any("line (15 m)" in line for line in out.notes), out.notes
+    # The change lasts transition_s, stretched so no slot moves faster than the approach
+    # speed (paper -> line at 15 m: the longest slot move, min-jerk peak 1.875 D / T).
+    old_off = plan.offsets("paper", 10.0)
+    new_off = plan.offsets("line", 15.0)[list(leader.slot_of_member)]
+    travel = float(np.max(np.linalg.norm(new_off - old_off, axis=1)))
+    duration = max(plan.spec.transition_s, 1.875 * travel / plan.spec.approach_speed_m_s)
+    assert duration > plan.spec.transition_s  # stretched here
+    assert leader.in_transition(1.0 + duration - 0.01)
     # After the transition another change is accepted (spacing 0 keeps 15 m).
-    assert not leader.in_transition(1.0 + plan.spec.transition_s + 0.01)
-    assert leader.request_shape("v", 0.0, 10.0) is None
+    assert not leader.in_transition(1.0 + duration + 0.01)
+    assert leader.request_shape("v", 0.0, 1.0 + duration + 0.02) is None
     assert (leader.shape, leader.spacing_m, leader.generation) == ("v", 15.0, 2)
 
 

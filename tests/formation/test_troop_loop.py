@@ -227,7 +227,7 @@ altitude_m = 10.0
 kind = "waypoints"
 
 [reference.waypoints]
-points_m = [[120.0, 0.0, 0.0]]
+points_m = [[220.0, 0.0, 0.0]]
 cruise_speed_m_s = 2.0
 max_accel_m_s2 = 1.0
 hold_after_s = 2.0
@@ -238,6 +238,7 @@ shape = "v"
 spacing_m = 10.0
 min_separation_m = 10.0
 transition_s = 8.0
+approach_speed_m_s = 4.0
 custom_offsets_m = [[0, 0, 0], [-15, -15, 0], [-15, 15, 0], [-30, -30, 0], [-30, 30, 0]]
 
 [[formation.events]]
@@ -276,13 +277,19 @@ def test_reconfiguration_reaches_every_new_shape(reconfig_run: TroopResult) -> N
     err = formation_error_m(res, RECONFIG_SHAPES)
     settle = TH["reconfiguration"]["settle_after_transition_max_s"]
     ends = [t for t, _, _ in RECONFIG_SHAPES[1:]] + [float(np.nanmin(res.finished_at_s))]
+    busy = np.any(res.in_transition, axis=1)
     for (t0, shape, _), t_next in zip(RECONFIG_SHAPES, ends, strict=True):
-        window = (res.t_s >= t0 + plan.spec.transition_s + settle) & (res.t_s < t_next)
+        # the change lasts transition_s or longer (stretched to the approach speed)
+        during = np.flatnonzero(busy & (res.t_s >= t0) & (res.t_s < t_next))
+        assert len(during) > 0, shape
+        t_done = float(res.t_s[during[-1]])
+        assert t_done - t0 >= plan.spec.transition_s - 0.05
+        window = (res.t_s >= t_done + settle) & (res.t_s < t_next)
         assert window.sum() > 0
         worst = float(np.max(err[window]))
         assert worst <= BAND_M, (shape, worst)
     # Every member agreed on the slots: the mirrored custom shape swaps 1 <-> 2 and 3 <-> 4.
-    k_custom = int(np.searchsorted(res.t_s, 26.0 + plan.spec.transition_s))
+    k_custom = int(np.searchsorted(res.t_s, 26.0 + 0.5 * plan.spec.transition_s))
     assert tuple(res.slot[k_custom]) == (0, 2, 1, 4, 3)
     for k in range(len(res.t_s)):
         assert sorted(res.slot[k]) == [0, 1, 2, 3, 4]
