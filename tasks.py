@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Project tasks: the README's commands, runnable on a machine with only Python 3.11 and pip.
 
-    python3 tasks.py demo     the main job (for now: an in-process physics flight)
+    python3 tasks.py demo     the main job: the paper's obstacle mission, 3 vehicles, and its report
     python3 tasks.py test     the whole test suite (what CI runs)
     python3 tasks.py bench    the benchmarks in bench/ (installs the optional RotorPy)
     python3 tasks.py lint     ruff and mypy
@@ -71,7 +71,9 @@ def main(argv: list[str]) -> int:
     task, rest = argv[0], argv[1:]
     if task == "demo":
         py = _ensure_installed("test")
-        return _run([py, "-m", "sitl_sim.demo", *rest])
+        args = rest or [str(ROOT / "configs" / "missions" / "paper_obstacles.toml"),
+                        "--out", str(ROOT / "runs" / "demo")]  # fmt: skip
+        return _run([py, "-m", "fleet", "run", *args])
     if task == "test":
         py = _ensure_installed("test")
         return _run([py, "-m", "pytest", *rest])
