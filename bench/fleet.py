@@ -78,7 +78,7 @@ class RssSampler:
         import subprocess
 
         while not self._stop.wait(0.5):
-            out = subprocess.run(["pgrep", "-f", "-m", "500", "companion --config"],
+            out = subprocess.run(["pgrep", "-f", "companion --config"],
                                  capture_output=True, text=True).stdout  # fmt: skip
             for tok in out.split():
                 pid = int(tok)

@@ -51,6 +51,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--airframe", type=Path, help="airframe TOML (default x500_quadx)")
     r.add_argument("--gains", type=Path, help="gains TOML (default for the airframe)")
     r.add_argument("--start", type=Path, help="sitl-sim --start file (default: shipped or grid)")
+    r.add_argument(
+        "--gcs",
+        action="store_true",
+        help="keep the SITL's GCS links (QGroundControl on UDP 14550 + offset)",
+    )
     r.add_argument("--timeout", type=float, help="wall-time limit [s] (default from the mission)")
     r.add_argument("--crash", action="append", default=[], metavar="MEMBER@T",
                    help="fault injection: member MEMBER's companion crashes at its loop time "
@@ -110,7 +115,7 @@ def _run(args: argparse.Namespace) -> int:
     crashes = [_crash_arg(c) for c in args.crash]
     out = args.out or Path("runs") / f"{args.mission.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     plan = prepare_run(args.mission, out, clock, args.vehicles, args.airframe, args.gains,
-                       args.start)  # fmt: skip
+                       args.start, gcs=args.gcs)  # fmt: skip
     if any(m >= plan.vehicles for m, _ in crashes):
         raise ConfigError("<arguments>", "--crash", args.crash,
                           f"members are 0..{plan.vehicles - 1}")  # fmt: skip
@@ -119,8 +124,10 @@ def _run(args: argparse.Namespace) -> int:
     sim_estimate = plan.path_duration_s + 60.0  # take-off, settle, landing
     timeout = args.timeout or (sim_estimate + 300.0 if clock.kind == "realtime"
                                else max(600.0, 5.0 * sim_estimate))  # fmt: skip
+    gcs = (f"; GCS link on UDP {14550 + plan.port_offset}" if args.gcs and plan.vehicles <= 10
+           else "")  # fmt: skip
     print(f"fleet: {plan.mission.mission.name}, {plan.vehicles} vehicle(s), {clock.kind}"
-          + (f" x{clock.factor:g}" if clock.kind == "speedup" else "")
+          + (f" x{clock.factor:g}" if clock.kind == "speedup" else "") + gcs
           + f", ~{sim_estimate:.0f} s simulated; run folder {out}", flush=True)  # fmt: skip
     o = run_fleet(plan, timeout, quiet=args.quiet)
     sim = f"{o.sim_s:.1f} s simulated in " if o.sim_s else ""

@@ -205,6 +205,7 @@ def prepare_run(
     airframe: Path | None = None,
     gains: Path | None = None,
     start_file: Path | None = None,
+    gcs: bool = False,
 ) -> RunPlan:
     """Write the run folder's files (module docstring); ConfigError for a bad mission,
     a troop size the mission's shapes cannot take, or start points too near an obstacle."""
@@ -268,8 +269,10 @@ def prepare_run(
         sitl_cmd += ["--speedup", f"{clock.factor:g}"]
     if clock.kind == "lockstep":
         sitl_cmd += ["--lockstep-timeout", f"{LOCKSTEP_DROP_S:g}"]
-    if n > 10:
-        sitl_cmd.append("--no-gcs-link")  # 14540 + i would reach the GCS port 14550
+    if n > 10 or not gcs:
+        # no GCS listens in a fleet run unless asked (--gcs): half the telemetry to encode;
+        # beyond 10 vehicles 14540 + i would reach the GCS port 14550 anyway
+        sitl_cmd.append("--no-gcs-link")
     home = mission.origin
     sitl_cmd += ["--home", f"{home.lat_deg},{home.lon_deg},{home.alt_amsl_m}"]
     duration = plan.path.duration_s if plan is not None else 120.0

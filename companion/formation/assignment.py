@@ -20,7 +20,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linear_sum_assignment
 
 Cost = Literal["squared", "plain"]
 
@@ -89,6 +88,8 @@ def assign_slots(
         work[:, 0] = big
         work[leader_member, :] = big
         work[leader_member, 0] = 0.0
+    from scipy.optimize import linear_sum_assignment  # only at a shape change: ~20 MB
+
     rows, cols = linear_sum_assignment(work)
     slot_of_member = [0] * n
     for r, k in zip(rows.tolist(), cols.tolist(), strict=True):

@@ -19,11 +19,11 @@ import time
 import traceback
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 from companion.config import LoadedConfig, load_config, mavsdk_url, parse_url
 from companion.formation.plan import troop_plan
 from companion.link.api import AttitudeCommand
-from companion.link.mavsdk_link import MavsdkLink
 from companion.link.profiles import PROFILES, autopilot_name
 from companion.link.pymavlink_link import PymavlinkLink
 from companion.link.telemetry import TelemetrySnapshot, VehicleState, state_in_mission_frame
@@ -36,6 +36,9 @@ from companion.runtime.sequence import FlightSequence
 from companion.runtime.troop import NullSwarmLink, TroopRuntime
 from companion.swarm.link import SwarmLink
 from uavcore.geo import NedFrame
+
+if TYPE_CHECKING:
+    from companion.link.mavsdk_link import MavsdkLink
 
 GUARD_TILT_MARGIN_RAD = 0.09
 """The guard allows the gains' max tilt plus ~5 deg."""
@@ -182,6 +185,8 @@ def run_flight(
     )  # fmt: skip
     link: PymavlinkLink | MavsdkLink
     if spec.autopilot.backend == "mavsdk":  # no tlog: mavlink_in.jsonl (incoming) instead
+        from companion.link.mavsdk_link import MavsdkLink  # native MAVSDK: only when used
+
         link = MavsdkLink(
             mavsdk_url(spec.autopilot.url, spec.autopilot.baud),
             spec.vehicle.sysid,

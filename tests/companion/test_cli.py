@@ -72,3 +72,18 @@ def test_check_unreachable_is_bounded(tmp_path: Path, capsys: pytest.CaptureFixt
     assert "no HEARTBEAT" in err and "udpin:127.0.0.1:39999" in err
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["exit_code"] == 3 and "connect" in s["exit_reason"]
+
+
+def test_the_flight_process_loads_no_heavy_module() -> None:
+    """The flight process (pymavlink backend, troop runtime) loads neither MAVSDK's native
+    library, scipy (only at a shape change), numba nor the simulator: ~50 MB less RSS."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; import companion.runtime.process; "
+        "heavy = ('mavsdk', 'scipy', 'numba', 'sitl_sim', 'matplotlib'); "
+        "print(sorted({m.split('.')[0] for m in sys.modules} & set(heavy)))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
