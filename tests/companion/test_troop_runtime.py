@@ -1,0 +1,133 @@
+"""The companion's formation runtime with a fake swarm link (no sockets): shape commands
+are answered, samples are published on the lockstep grid, peers' views use the samples
+stamped before the tick."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.formation.member import Mode
+from companion.formation.plan import troop_plan
+from companion.formation.shapes import SHAPES
+from companion.link.telemetry import VehicleState
+from companion.mission import load_mission
+from companion.runtime.clock import Tick
+from companion.runtime.logs import RunLogs
+from companion.runtime.troop import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, TroopRuntime
+from companion.swarm.sample import ShapeCommand, SwarmSample
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+class FakeLink:
+    """Records what the runtime sends; serves the samples and commands the test gives."""
+
+    def __init__(self) -> None:
+        self.counters: dict[str, int] = {}
+        self.published: list[SwarmSample] = []
+        self.answers: list[tuple[ShapeCommand, int, str]] = []
+        self.samples: dict[int, list[SwarmSample]] = {}
+        self.commands: list[ShapeCommand] = []
+
+    def open(self) -> None: ...
+    def close(self) -> None: ...
+    def poll(self, now_wall_s: float | None = None) -> int:
+        return 0
+
+    def wait(self, timeout_s: float) -> None: ...
+    def publish(self, s: SwarmSample) -> None:
+        self.published.append(s)
+
+    def peer_ids(self) -> list[int]:
+        return sorted(self.samples)
+
+    def latest(self, sysid: int, before_stamp_ms: int | None = None) -> SwarmSample | None:
+        cands = [s for s in self.samples.get(sysid, [])
+                 if before_stamp_ms is None or s.stamp_ms < before_stamp_ms]  # fmt: skip
+        return max(cands, key=lambda s: s.stamp_ms) if cands else None
+
+    def take_commands(self) -> list[ShapeCommand]:
+        out, self.commands = self.commands, []
+        return out
+
+    def answer(self, cmd: ShapeCommand, result: int, text: str = "") -> None:
+        self.answers.append((cmd, result, text))
+
+
+def _state(pos: list[float], t_ms: int) -> VehicleState:
+    return VehicleState(np.array(pos, float), np.zeros(3), np.array([1.0, 0, 0, 0]),
+                        np.zeros(3), t_ms)  # fmt: skip
+
+
+def _sample(member: int, stamp_ms: int, pos: list[float], mission_t: float) -> SwarmSample:
+    return SwarmSample(
+        sysid=member + 1, stamp_ms=stamp_ms, pos_ned_m=np.array(pos, float),
+        vel_ned_m_s=np.zeros(3), roll_rad=0.0, pitch_rad=0.0, yaw_rad=0.0,
+        yaw_rate_rad_s=0.0, member=member, slot=member, phase=6, decision=int(Mode.LEAD),
+        shape_code=SHAPES.index("paper"), shape_generation=0, mission_t_s=mission_t, health=4,
+    )  # fmt: skip
+
+
+@pytest.fixture
+def runtime(tmp_path: Path) -> tuple[TroopRuntime, FakeLink]:
+    plan = troop_plan(load_mission(ROOT / "configs" / "missions" / "paper_free.toml"))
+    link = FakeLink()
+    logs = RunLogs(tmp_path, "m0")
+    rt = TroopRuntime(plan, 0, link, logs, stamp_ages=True, lockstep=True,  # type: ignore[arg-type]
+                      publish_hz=10.0)  # fmt: skip
+    rt.open(tmp_path)
+    yield rt, link
+    rt.close()
+    logs.close()
+
+
+def _tick(t_ms: int, k: int) -> Tick:
+    return Tick(t_ms / 1000.0, 0.02, t_ms, k)
+
+
+def test_shape_commands_are_answered(runtime: tuple[TroopRuntime, FakeLink]) -> None:
+    rt, link = runtime
+    here = [0.0, 0.0, -10.0]
+    rt.begin_tick(_tick(1000, 0))
+    rt.step(_state(here, 1000))  # leading from now on
+    rt.end_tick(_state(here, 1000), 6, 4)
+    line = SHAPES.index("line")
+    link.commands = [
+        ShapeCommand(line, 15.0, 255, 190, ("127.0.0.1", 9)),  # accepted
+        ShapeCommand(line, 10.0, 255, 190, ("127.0.0.1", 9)),  # inside the protected region
+    ]
+    rt.begin_tick(_tick(1020, 1))
+    (_, r1, t1), (_, r2, t2) = link.answers
+    assert r1 == MAV_RESULT_ACCEPTED and "line" in t1
+    assert r2 == MAV_RESULT_DENIED and "apart" in t2  # slots 10 m apart: refused, with why
+    assert rt.member.shape == "line" and rt.member.generation == 1
+    out = rt.step(_state(here, 1020))
+    rt.end_tick(_state(here, 1020), 6, 4)
+    assert out.mode is Mode.LEAD
+    assert rt.commands_accepted == 1 and rt.commands_refused == 1
+    # the next publish announces the new shape, its generation and spacing
+    rt.begin_tick(_tick(1100, 2))
+    rt.step(_state(here, 1100))
+    rt.end_tick(_state(here, 1100), 6, 4)
+    s = link.published[-1]
+    assert (s.shape_code, s.shape_generation, s.spacing_m) == (line, 1, 15.0)
+
+
+def test_publishes_on_the_lockstep_grid_and_views_use_earlier_samples(
+    runtime: tuple[TroopRuntime, FakeLink],
+) -> None:
+    rt, link = runtime
+    link.samples = {2: [_sample(1, 900, [-10.0, 10.0, -10.0], -1.0),
+                        _sample(1, 1000, [-10.0, 10.0, -10.0], -1.0)]}  # fmt: skip
+    for k, t in enumerate(range(900, 1120, 20)):
+        rt.begin_tick(_tick(t, k))
+        if t == 1000:
+            # the peer's sample stamped 1000 is this tick's own: not used yet (lockstep)
+            assert rt.views[1].age_s == pytest.approx(0.1)
+        rt.end_tick(_state([0.0, 0.0, -10.0], t), 6, 4)
+    assert [s.stamp_ms for s in link.published] == [900, 1000, 1100]
+    rt.begin_tick(_tick(1120, 99))
+    assert rt.views[1].age_s == pytest.approx(0.12)  # stamped 1000, seen at 1120

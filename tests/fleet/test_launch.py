@@ -1,0 +1,106 @@
+"""The launcher's user-facing behaviour: errors, ports of concurrent runs, Ctrl-C, no orphans."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from fleet.cli import main as fleet_main
+from fleet.setup import API_LOCAL, ClockChoice, free_port_offset, prepare_run
+
+ROOT = Path(__file__).resolve().parents[2]
+MISSIONS = ROOT / "configs" / "missions"
+
+
+def test_bad_arguments_give_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert fleet_main(["run", str(tmp_path / "nope.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "nope.toml" in err and "no such mission file" in err and "Traceback" not in err
+    assert fleet_main(["run", str(MISSIONS / "paper_free.toml"), "--crash", "x"]) == 2
+    assert "--crash" in capsys.readouterr().err
+    bad = tmp_path / "m.toml"
+    text = (MISSIONS / "paper_free.toml").read_text()
+    bad.write_text(text.replace('shape = "paper"', 'shape = "hexagon"'))
+    assert fleet_main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "formation.shape" in err and "hexagon" in err
+    # the paper troop is exactly three vehicles
+    assert fleet_main(["run", str(MISSIONS / "paper_free.toml"), "--vehicles", "4",
+                       "--out", str(tmp_path / "o4")]) == 2  # fmt: skip
+    assert "--vehicles 4" in capsys.readouterr().err
+
+
+def test_a_second_run_takes_another_port_block(tmp_path: Path) -> None:
+    first = free_port_offset(3)
+    held = []
+    try:  # what a running fleet holds: the SITL's API sockets
+        for i in range(3):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", API_LOCAL + first + i))
+            held.append(s)
+        second = free_port_offset(3)
+        assert second != first
+        plan = prepare_run(MISSIONS / "paper_free.toml", tmp_path / "run", ClockChoice("lockstep"))
+        assert plan.port_offset != first
+        text = (tmp_path / "run" / "member0.toml").read_text()
+        assert f"udpout:127.0.0.1:{API_LOCAL + plan.port_offset}" in text
+    finally:
+        for s in held:
+            s.close()
+
+
+def _children_of(pid: int) -> list[int]:
+    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout
+    return [int(x) for x in out.split()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is not alive
+        state = Path(f"/proc/{pid}/stat").read_text().split()[2]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.sitl
+def test_ctrl_c_lands_stops_everything_and_leaves_no_orphans(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fleet", "run", str(MISSIONS / "paper_free.toml"), "--out",
+         str(out), "--no-report"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    children: list[int] = []
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:  # until the companions are flying
+            children = _children_of(proc.pid)
+            logs = list(out.glob("member*/events.log"))
+            if len(children) >= 4 and logs and "phase takeoff" in logs[0].read_text():
+                break
+            time.sleep(0.2)
+        assert len(children) >= 4, "the SITL and three companions did not start"
+        proc.send_signal(signal.SIGINT)
+        text, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, text
+    assert "interrupted" in text
+    time.sleep(0.5)
+    assert not [c for c in children if _alive(c)], "processes left behind"
+    run = (out / "run.json").read_text()
+    assert '"interrupted": true' in run
