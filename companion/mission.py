@@ -59,6 +59,7 @@ from companion.control.references import (
 )
 from companion.formation.shapes import SHAPES
 from uavcore.geo import GeoPoint
+from uavcore.obstacle import Obstacle
 from uavcore.schema import load_file, spec
 
 _PAPER = PaperLeaderParams()
@@ -337,22 +338,8 @@ class TroopSpec:
                 )
 
 
-@dataclass(frozen=True)
-class ObstacleSpec:
-    """One ``[[obstacle]]``: a plan-view rectangle (mission frame) up to ``height_m``."""
-
-    north_min_m: float = field(metadata=spec(doc="south edge (north coordinate)", unit="m"))
-    north_max_m: float = field(metadata=spec(doc="north edge", unit="m"))
-    east_min_m: float = field(metadata=spec(doc="west edge (east coordinate)", unit="m"))
-    east_max_m: float = field(metadata=spec(doc="east edge", unit="m"))
-    height_m: float = field(default=1.0e4, metadata=spec(doc="top above ground", unit="m", gt=0))
-    name: str = field(default="", metadata=spec(doc="label for logs and plots"))
-
-    def __post_init__(self) -> None:
-        if not self.north_min_m < self.north_max_m:
-            raise ValueError("north_max_m: must be above north_min_m")
-        if not self.east_min_m < self.east_max_m:
-            raise ValueError("east_max_m: must be above east_min_m")
+ObstacleSpec = Obstacle
+"""One ``[[obstacle]]``: a plan-view rectangle (mission frame) up to ``height_m``."""
 
 
 @dataclass(frozen=True)

@@ -582,16 +582,7 @@ class FlightSequence:
             return self._troop_mission(snap)
         ref = self._sample()
         if self._elapsed() >= self._ref_duration_s:
-            end = ref.pos_ned_m
-            assert self.start_ned_m is not None
-            lnd = self.mission.landing
-            handover = np.array([end[0], end[1], self.start_ned_m[2] - lnd.handover_height_m])
-            self._set_ref(
-                WaypointReference((tuple(end), tuple(handover)), lnd.descent_speed_m_s, 0.5),
-                handover,
-            )
-            self._enter(Phase.LAND, f"descent at {lnd.descent_speed_m_s:g} m/s")
-            return TickPlan("control", self._sample())
+            return self._begin_landing(ref.pos_ned_m)
         limit = self._ref_duration_s + self.fs.mission_margin_s
         if self._timeout(snap, limit, "mission not finished"):
             return TickPlan("none")

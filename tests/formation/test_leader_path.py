@@ -16,6 +16,7 @@ from companion.formation.leader_path import V_FLOOR_M_S, TabulatedReference
 from companion.formation.plan import TroopPlan, troop_plan
 from companion.mission import MissionFile, ObstacleSpec, build_reference, load_mission
 from tests.conftest import ROOT
+from tests.troop_missions import straight_troop
 from uavcore.schema import ConfigError
 
 MISSIONS = ROOT / "configs" / "missions"
@@ -160,33 +161,7 @@ def test_without_obstacles_the_path_is_the_mission_reference() -> None:
 
 # --- random single obstacles on a straight waypoint mission -----------------------------
 
-STRAIGHT = """
-[mission]
-name = "straight"
-
-[origin]
-lat_deg = 47.397742
-lon_deg = 8.545594
-alt_amsl_m = 488.0
-
-[takeoff]
-altitude_m = 10.0
-
-[reference]
-kind = "waypoints"
-
-[reference.waypoints]
-points_m = [[150.0, 0.0, 0.0]]
-cruise_speed_m_s = 3.0
-max_accel_m_s2 = 1.5
-hold_after_s = 1.0
-
-[formation]
-vehicles = 3
-shape = "paper"
-spacing_m = 10.0
-min_separation_m = 10.0
-"""
+STRAIGHT = straight_troop(north_m=150.0)
 
 
 @pytest.fixture(scope="module")

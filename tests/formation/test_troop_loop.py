@@ -29,6 +29,7 @@ from companion.formation.plan import TroopPlan, troop_plan
 from companion.mission import MissionFile, load_mission
 from sitl_sim.troop_loop import ShapeCommandAt, TroopResult, simulate_troop
 from tests.conftest import ROOT
+from tests.troop_missions import straight_troop
 from uavcore.airframe import Airframe, load_airframe
 from uavcore.schema import ConfigError
 
@@ -412,33 +413,9 @@ def test_follower_killed_the_others_keep_clear_and_finish(x500: Airframe, gains:
 
 # --- property: random obstacles on a straight troop mission (point mass) -----------------
 
-STRAIGHT = """
-[mission]
-name = "straight"
-
-[origin]
-lat_deg = 47.397742
-lon_deg = 8.545594
-alt_amsl_m = 488.0
-
-[takeoff]
-altitude_m = 10.0
-
-[reference]
-kind = "waypoints"
-
-[reference.waypoints]
-points_m = [[140.0, 0.0, 0.0]]
-cruise_speed_m_s = 3.0
-max_accel_m_s2 = 1.5
-hold_after_s = 1.0
-
-[formation]
-vehicles = 3
-shape = "paper"
-spacing_m = 10.0
-min_separation_m = 10.0
-
+STRAIGHT = straight_troop(
+    north_m=140.0,
+    extra="""
 [avoidance]
 safety_distance_m = 20.0
 margin_m = 2.0
@@ -449,7 +426,8 @@ north_min_m = {n0}
 north_max_m = {n1}
 east_min_m = {e0}
 east_max_m = {e1}
-"""
+""",
+)
 
 
 @settings(max_examples=TH["property"]["examples"], deadline=None)
