@@ -13,10 +13,12 @@ from uavcore.schema import ConfigError
 
 from .helpers import CONFIGS, ROOT, SHORT_MISSION, fleet_toml, write
 
-SHIPPED = sorted((CONFIGS / "fleet").glob("*.toml"))
+SHIPPED = sorted((CONFIGS / "fleet").glob("**/member*.toml")) + sorted(
+    (CONFIGS / "fleet").glob("*.toml")
+)
 
 
-@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: f"{p.parent.name}/{p.stem}")
 def test_shipped_configs_load(path: Path) -> None:
     cfg = load_config(path)
     assert cfg.mission_path.is_file() and cfg.airframe.name == "x500_quadx"
