@@ -12,6 +12,8 @@ on the SITL's ground truth (every vehicle, also a crashed one):
 - the leader's companion crashes: the next member by slot is promoted, the troop finishes;
 - lockstep runs repeat: two runs of the same mission give the same flight.
 
+The crash and repeatability tests fly a short straight troop mission (75 m north).
+
 Bounded: each run has a wall-time limit; the launcher stops every process it started.
 """
 
@@ -29,6 +31,7 @@ from companion.formation.detour import path_clearance_m
 from companion.formation.plan import troop_plan
 from companion.mission import load_mission
 from fleet.cli import main as fleet_main
+from tests.troop_missions import straight_troop
 
 pytestmark = pytest.mark.sitl
 
@@ -36,12 +39,19 @@ ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = ROOT / "configs" / "missions"
 
 
-def fleet_run(out: Path, mission: str, *extra: str, timeout_s: float = 600.0) -> int:
+def fleet_run(out: Path, mission: str | Path, *extra: str, timeout_s: float = 600.0) -> int:
     """``fleet run`` in this process (it starts and always stops its children)."""
+    path = mission if isinstance(mission, Path) else MISSIONS / f"{mission}.toml"
     return fleet_main(
-        ["run", str(MISSIONS / f"{mission}.toml"), "--out", str(out), "--quiet",
-         "--timeout", str(timeout_s), *extra]
-    )  # fmt: skip
+        ["run", str(path), "--out", str(out), "--quiet", "--timeout", str(timeout_s), *extra]
+    )
+
+
+def short_troop(tmp_path: Path) -> Path:
+    """A 3-vehicle paper troop flying 75 m north (about 30 s of mission): the crash tests."""
+    p = tmp_path / "short_troop.toml"
+    p.write_text(straight_troop("short_troop", north_m=75.0, cruise_speed_m_s=3.0))
+    return p
 
 
 def metrics(out: Path) -> dict[str, Any]:
@@ -93,12 +103,20 @@ def test_paper_obstacles_passes_every_criterion(tmp_path: Path) -> None:
     assert [mm["exit_code"] for mm in run["members"]] == [0, 0, 0]
 
 
-def test_paper_free_passes_and_lockstep_repeats(tmp_path: Path) -> None:
-    a, b = tmp_path / "a", tmp_path / "b"
-    assert fleet_run(a, "paper_free") == 0
-    m = metrics(a)
+def test_paper_free_passes_every_criterion(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    assert fleet_run(out, "paper_free") == 0
+    m = metrics(out)
     assert m["passed"], m["failures"]
-    assert fleet_run(b, "paper_free", "--no-report") == 0
+    _, pos = truth(out, 3)
+    assert min_distance_m(pos) >= 10.0
+
+
+def test_lockstep_runs_repeat(tmp_path: Path) -> None:
+    a, b = tmp_path / "a", tmp_path / "b"
+    mission = short_troop(tmp_path)
+    assert fleet_run(a, mission, "--no-report") == 0
+    assert fleet_run(b, mission, "--no-report") == 0
     for i in range(3):  # the same flight: every control tick's state and set-point
         la = (a / f"member{i}" / "loop.csv").read_text().splitlines()
         lb = (b / f"member{i}" / "loop.csv").read_text().splitlines()
@@ -124,7 +142,7 @@ def test_five_vehicle_shape_change(tmp_path: Path) -> None:
 
 def test_follower_crash_others_keep_clear(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    code = fleet_run(out, "paper_free", "--crash", "2@45")
+    code = fleet_run(out, short_troop(tmp_path), "--crash", "2@25")
     assert code == 1  # the crashed member fails the report
     run = json.loads((out / "run.json").read_text())
     assert [mm["exit_code"] for mm in run["members"]] == [0, 0, 9]
@@ -138,7 +156,7 @@ def test_follower_crash_others_keep_clear(tmp_path: Path) -> None:
 
 def test_leader_crash_promotes_the_next_member(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    fleet_run(out, "paper_free", "--crash", "0@45")
+    fleet_run(out, short_troop(tmp_path), "--crash", "0@25")
     run = json.loads((out / "run.json").read_text())
     assert [mm["exit_code"] for mm in run["members"]] == [9, 0, 0]
     log1 = (out / "member1" / "events.log").read_text()
