@@ -39,6 +39,7 @@ FOLLOWER_HEADER = [
     "convergence [s]",
     "steady-state error X [m]",
     "steady-state error Y [m]",
+    "steady-state error RMS [m]",
     "velocity error RMS [m/s]",
 ]
 
@@ -98,6 +99,7 @@ def _build(metrics: dict[str, Any], checks: list[Check], figures: list[FigureFil
                 _v(f["convergence_time_s"], "", 2),
                 _v(f["steady_state_error_x_m"], "", 3),
                 _v(f["steady_state_error_y_m"], "", 3),
+                _v(f.get("steady_state_error_rms_m"), "", 3),
                 _v(f["velocity_error_rms_m_s"], "", 3),
             ]
         )

@@ -140,6 +140,7 @@ def separation_metrics(flight: Flight, band_m: float, deadline_s: float) -> dict
             "steady_state_from_s": _f(t_ss),
             "steady_state_error_x_m": _f(max_abs_from(tm, err[:, 0], usable, t_ss)),
             "steady_state_error_y_m": _f(max_abs_from(tm, err[:, 1], usable, t_ss)),
+            "steady_state_error_rms_m": _f(rms_from(tm, err, usable, t_ss)),
             "velocity_error_rms_m_s": _f(rms_from(tm, dv, usable, t_ss)),
             "samples_used": int(np.count_nonzero(usable)),
         }
