@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.control import attitude as att
+from sitl_sim.firmware.attitude_kernel import AttitudeKernel
 from sitl_sim.physics.mixer import Mixer, MixOutput
 from uavcore.airframe import Airframe
 
@@ -38,6 +39,7 @@ class AttitudeStage:
         self.airframe = airframe
         self.params = params
         self.mixer = Mixer.from_airframe(airframe)
+        self.kernel = AttitudeKernel(params)
         self.state = att.reset()
 
     def reset(self) -> None:
@@ -56,12 +58,17 @@ class AttitudeStage:
         dt_s: float,
     ) -> StageOutput:
         """One step at the attitude-loop rate; returns moments, mixer output and PWM."""
-        out, self.state = att.step(
-            self.params,
-            self.state,
-            att.AttitudeInput(q_frd_to_ned, rates_frd_rad_s, setpoint),
-            dt_s,
-        )
+        if isinstance(setpoint, att.AttitudeSetpoint):  # the hot path: one numba call
+            out, self.state = self.kernel.step(
+                self.state, q_frd_to_ned, rates_frd_rad_s, setpoint, dt_s
+            )
+        else:
+            out, self.state = att.step(
+                self.params,
+                self.state,
+                att.AttitudeInput(q_frd_to_ned, rates_frd_rad_s, setpoint),
+                dt_s,
+            )
         thrust_n = self.thrust_n(setpoint.thrust_norm)
         mix = self.mixer.mix(thrust_n, out.moments_frd_n_m)
         return StageOutput(out, mix, thrust_n)
