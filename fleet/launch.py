@@ -30,7 +30,8 @@ from pathlib import Path
 from types import FrameType
 from typing import IO
 
-from fleet.setup import API_LOCAL, RunPlan, _port_free
+from fleet.setup import API_LOCAL, RunPlan
+from uavcore.localhost import stop_process, udp_port_free
 
 SIGNAL_GRACE_S = 30.0
 """After Ctrl-C, wall seconds the companions get to land before everything is stopped."""
@@ -76,16 +77,7 @@ class Child:
 
     def stop(self, grace_s: float = 5.0) -> int | None:
         """SIGINT, SIGTERM, SIGKILL by PID, each with a bounded wait; the exit status."""
-        if self.proc.poll() is None:
-            for sig, wait_s in ((signal.SIGINT, grace_s), (signal.SIGTERM, 3.0),
-                                (signal.SIGKILL, 3.0)):  # fmt: skip
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(self.proc.pid, sig)
-                try:
-                    self.proc.wait(timeout=wait_s)
-                    break
-                except subprocess.TimeoutExpired:
-                    continue
+        stop_process(self.proc, grace_s)
         if self._fh is not None:
             self._fh.close()
             self._fh = None
@@ -161,7 +153,7 @@ def run_fleet(plan: RunPlan, timeout_s: float, progress_s: float = 2.0,
         sitl = start_child("sitl", plan.sitl_cmd, out / "sitl.out", cwd)
         last_port = API_LOCAL + plan.port_offset + plan.vehicles - 1
         deadline = time.monotonic() + 60.0
-        while _port_free(last_port):
+        while udp_port_free(last_port):
             if sitl.proc.poll() is not None:
                 sitl.new_lines()
                 raise RuntimeError("sitl-sim exited at start:\n" + "\n".join(sitl.lines[-20:]))

@@ -15,10 +15,8 @@ and returns a :class:`RunPlan` with the commands to start.
 
 from __future__ import annotations
 
-import math
 import re
 import shutil
-import socket
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +26,7 @@ import numpy as np
 from companion.formation.detour import path_clearance_m
 from companion.formation.plan import TroopPlan, troop_plan
 from companion.mission import MissionFile, load_mission
+from uavcore.localhost import free_udp_ports, udp_port_free
 from uavcore.schema import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,8 +36,6 @@ LOCKSTEP_DROP_S = 1.0
 LOCKSTEP_STALE_S = 3.0
 """The members' telemetry_stale_s off real time: above LOCKSTEP_DROP_S, so the world's
 pause while a crashed member is dropped does not trip the others' stale failsafe."""
-START_SPACING_M = 15.0
-"""Distance between generated start points [m] (more than the 10 m protected region)."""
 PORT_BLOCK = 200
 """Port offsets are multiples of this (a run of up to 200 vehicles per block)."""
 
@@ -67,15 +64,6 @@ class RunPlan:
     path_duration_s: float
 
 
-def _port_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
 def free_port_offset(n: int, first: int = 0) -> int:
     """The first ``--port-offset`` (multiple of PORT_BLOCK) whose ports are all free now.
 
@@ -87,37 +75,9 @@ def free_port_offset(n: int, first: int = 0) -> int:
         ports = [GCS_REMOTE + offset]
         for i in range(n):
             ports += [API_LOCAL + offset + i, API_REMOTE + offset + i, GCS_LOCAL + offset + i]
-        if max(ports) < 65536 and all(_port_free(p) for p in ports):
+        if max(ports) < 65536 and all(udp_port_free(p) for p in ports):
             return offset
     raise ConfigError("<ports>", "", None, f"no free block of UDP ports for {n} vehicles")
-
-
-def free_ports(n: int) -> list[int]:
-    """``n`` distinct free UDP ports on loopback (the swarm links)."""
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
-
-
-def grid_starts(n: int, start_ne_m: tuple[float, float]) -> np.ndarray:
-    """Start points (n, 2) [m]: member 0 at the troop start, the others on a grid behind
-    it, START_SPACING_M apart (rows of ``ceil(sqrt(n))``)."""
-    cols = max(1, math.ceil(math.sqrt(n)))
-    pts = [(0.0, 0.0)]
-    row = 1
-    while len(pts) < n:
-        for c in range(cols):
-            if len(pts) < n:
-                pts.append((-row * START_SPACING_M, (c - (cols - 1) / 2.0) * START_SPACING_M))
-        row += 1
-    return np.array(pts[:n]) + np.array(start_ne_m)
 
 
 START_SCALE = 1.5
@@ -235,7 +195,7 @@ def prepare_run(
         shutil.copyfile(start_src, out / "start.toml")
         pts = _read_starts(start_src)
     else:
-        pts = slot_starts(plan) if plan is not None else grid_starts(1, (0.0, 0.0))
+        pts = slot_starts(plan) if plan is not None else np.zeros((1, 2))  # one vehicle
         (out / "start.toml").write_text(_starts_toml(pts), encoding="utf-8")
     if plan is not None:
         for k, o in enumerate(plan.obstacles):
@@ -246,7 +206,7 @@ def prepare_run(
                                   f"(safety distance {plan.safety_distance_m:g} m); give "
                                   "--start with other points")  # fmt: skip
     offset = free_port_offset(n)
-    swarm = free_ports(n) if n > 1 else [0]
+    swarm = free_udp_ports(n) if n > 1 else [0]
     airframe = (airframe or ROOT / "configs" / "vehicles" / "x500_quadx.toml").resolve()
     gains = (gains or ROOT / "configs" / "gains" / "x500_quadx.toml").resolve()
     member_cmds, member_dirs = [], []

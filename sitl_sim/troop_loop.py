@@ -23,7 +23,7 @@ mission report.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -93,22 +93,6 @@ class TroopResult:
         return float(np.min(self.pair_distances_m()))
 
 
-def _peer_view(member: int, sample: dict[str, object], t_s: float) -> PeerView:
-    return PeerView(
-        member=member,
-        pos_ned_m=sample["pos"],  # type: ignore[arg-type]
-        vel_ned_m_s=sample["vel"],  # type: ignore[arg-type]
-        age_s=max(0.0, t_s - float(sample["t"])),  # type: ignore[arg-type]
-        yaw_rad=float(sample["yaw"]),  # type: ignore[arg-type]
-        slot=int(sample["slot"]),  # type: ignore[call-overload]
-        mode=int(sample["mode"]),  # type: ignore[call-overload]
-        shape_code=int(sample["shape"]),  # type: ignore[call-overload]
-        generation=int(sample["gen"]),  # type: ignore[call-overload]
-        spacing_m=float(sample["spacing"]),  # type: ignore[arg-type]
-        mission_t_s=float(sample["mt"]),  # type: ignore[arg-type]
-    )
-
-
 def simulate_troop(
     plan: TroopPlan,
     airframe: Airframe,
@@ -154,7 +138,7 @@ def simulate_troop(
     v = np.zeros((n, 3))
     acc = np.zeros((n, 3))
     g = np.array([0.0, 0.0, GRAVITY_M_S2])
-    inbox: list[list[dict[str, object]]] = [[] for _ in range(n)]  # per sender, by time
+    inbox: list[list[tuple[float, PeerView]]] = [[] for _ in range(n)]  # per sender: (t, view)
     rec_p = np.full((n_ticks, n, 3), np.nan)
     rec_v = np.full((n_ticks, n, 3), np.nan)
     rec_r = np.full((n_ticks, n, 3), np.nan)
@@ -205,14 +189,10 @@ def simulate_troop(
                 for j in range(n):
                     if j == i:
                         continue
-                    box = inbox[j]
-                    s = None
-                    for cand in reversed(box):
-                        if float(cand["t"]) < t - 1e-9:  # type: ignore[arg-type]
-                            s = cand
+                    for stamp, view in reversed(inbox[j]):  # published before this tick
+                        if stamp < t - 1e-9:
+                            views[j] = replace(view, age_s=t - stamp)
                             break
-                    if s is not None:
-                        views[j] = _peer_view(j, s, t)
                 out = members[i].step(t, OwnState(p[i], v[i], yaw[i]), views)
                 for line in out.notes:
                     notes.append((t, i, line))
@@ -228,11 +208,12 @@ def simulate_troop(
                     all_done = False
                 if k % publish_every == 0:
                     m = members[i]
-                    inbox[i].append({
-                        "t": t, "pos": p[i].copy(), "vel": v[i].copy(), "yaw": yaw[i],
-                        "slot": m.slot, "mode": int(out.mode), "shape": SHAPES.index(m.shape),
-                        "gen": m.generation, "spacing": m.spacing_m, "mt": out.mission_t_s,
-                    })  # fmt: skip
+                    inbox[i].append((t, PeerView(
+                        member=i, pos_ned_m=p[i].copy(), vel_ned_m_s=v[i].copy(), age_s=0.0,
+                        yaw_rad=float(yaw[i]), slot=m.slot, mode=int(out.mode),
+                        shape_code=SHAPES.index(m.shape), generation=m.generation,
+                        spacing_m=m.spacing_m, mission_t_s=out.mission_t_s,
+                    )))  # fmt: skip
                     if len(inbox[i]) > 8:
                         del inbox[i][0]
             rec_p[k, i], rec_v[k, i], rec_r[k, i] = p[i], v[i], ref.pos_ned_m

@@ -51,7 +51,6 @@ longer (tests/data/formation_thresholds.toml, "crossing").
 from __future__ import annotations
 
 import enum
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
@@ -516,8 +515,3 @@ class TroopMember:
         if leader is not None and leader.mode == Mode.DONE and self._mode is Mode.FOLLOW:
             return True
         return self._mission_t >= self.plan.path.duration_s
-
-
-def peer_age_s(stamp_s: float, now_s: float) -> float:
-    """Age [s] of a sample stamped ``stamp_s`` at ``now_s`` (never negative)."""
-    return max(0.0, now_s - stamp_s) if math.isfinite(stamp_s) else math.inf

@@ -39,7 +39,7 @@ from companion.link.telemetry import VehicleState
 from companion.runtime.clock import Tick
 from companion.runtime.logs import RunLogs
 from companion.swarm.link import SwarmLink
-from companion.swarm.sample import SwarmSample
+from companion.swarm.sample import ShapeCommand, SwarmSample
 
 LOCKSTEP_WAIT_S = 0.25
 """Longest wall wait for a live peer's sample in lockstep [s]."""
@@ -75,10 +75,10 @@ class NullSwarmLink:
     def latest(self, sysid: int, before_stamp_ms: int | None = None) -> SwarmSample | None:
         return None
 
-    def take_commands(self) -> list[object]:
+    def take_commands(self) -> list[ShapeCommand]:
         return []
 
-    def answer(self, cmd: object, result: int, text: str = "") -> None: ...
+    def answer(self, cmd: ShapeCommand, result: int, text: str = "") -> None: ...
 
 
 class TroopRuntime:
@@ -181,9 +181,8 @@ class TroopRuntime:
             views[s.member] = _view(s, age)
         return views
 
-    def _command(self, cmd: object, tick: Tick) -> None:
-        code = int(cmd.shape_code)  # type: ignore[attr-defined]
-        spacing = float(cmd.spacing_m)  # type: ignore[attr-defined]
+    def _command(self, cmd: ShapeCommand, tick: Tick) -> None:
+        code, spacing = cmd.shape_code, cmd.spacing_m
         if not 0 <= code < len(SHAPES):
             why: str | None = f"unknown shape code {code}"
         else:
@@ -191,11 +190,11 @@ class TroopRuntime:
         name = SHAPES[code] if 0 <= code < len(SHAPES) else str(code)
         if why is None:
             self.commands_accepted += 1
-            self.link.answer(cmd, MAV_RESULT_ACCEPTED, f"formation: {name} accepted")  # type: ignore[arg-type]
+            self.link.answer(cmd, MAV_RESULT_ACCEPTED, f"formation: {name} accepted")
             self.logs.event(tick.t_s, f"shape command accepted: {name}")
         else:
             self.commands_refused += 1
-            self.link.answer(cmd, MAV_RESULT_DENIED, f"formation: {why}"[:50])  # type: ignore[arg-type]
+            self.link.answer(cmd, MAV_RESULT_DENIED, f"formation: {why}")  # the link cuts
             self.logs.event(tick.t_s, f"shape command refused ({name}): {why}")
 
     def step(self, state: VehicleState) -> MemberOutput:

@@ -146,12 +146,15 @@ def test_follower_crash_others_keep_clear(tmp_path: Path) -> None:
     assert code == 1  # the crashed member fails the report
     run = json.loads((out / "run.json").read_text())
     assert [mm["exit_code"] for mm in run["members"]] == [0, 0, 9]
-    events = (out / "sitl" / "events.jsonl").read_text()
-    assert "Hold" in events or "LOITER" in events  # its autopilot failed safe
+    events = [json.loads(ln) for ln in (out / "sitl" / "events.jsonl").read_text().splitlines()]
+    failsafe = [e for e in events if e.get("vehicle") == 2 and "offboard lost" in e["text"]]
+    assert failsafe and failsafe[0]["t_s"] >= 25.0, "vehicle 2's autopilot did not fail safe"
+    others = [e for e in events if e.get("vehicle") in (0, 1) and "offboard lost" in e["text"]]
+    assert not others  # the others kept flying under their companions
     _, pos = truth(out, 3)
     assert min_distance_m(pos) >= 10.0
     assert not collisions(out)
-    assert any("member 2 crashed" in f or "exit" in f for f in metrics(out)["failures"])
+    assert any("member2" in f and "exit" in f for f in metrics(out)["failures"])
 
 
 def test_leader_crash_promotes_the_next_member(tmp_path: Path) -> None:

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import signal
-import socket
 import subprocess
 import sys
 import time
@@ -28,17 +26,13 @@ from pathlib import Path
 
 import pytest
 
+from uavcore.localhost import stop_process, udp_port_free
+
 ROOT = Path(__file__).resolve().parents[2]
 API_LOCAL, API_REMOTE, GCS_LOCAL, GCS_REMOTE = 14580, 14540, 18570, 14550
 
 
-def _free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
+_free = udp_port_free
 
 
 _used_offsets: set[int] = set()
@@ -93,16 +87,7 @@ class SitlProcess:
             with contextlib.suppress(Exception):
                 conn.close()  # type: ignore[attr-defined]
         self.connections.clear()
-        if self.proc.poll() is None:
-            for sig, wait_s in ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(self.proc.pid, sig)
-                try:
-                    self.proc.wait(timeout=wait_s)
-                    break
-                except subprocess.TimeoutExpired:
-                    continue
-        return self.proc.returncode
+        return stop_process(self.proc)
 
 
 @pytest.fixture

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 import struct
 from collections import Counter
 from dataclasses import dataclass, field
@@ -39,6 +38,7 @@ from sitl_sim.firmware.api import (
     VehicleSnapshot,
 )
 from sitl_sim.mavlink import PortPlan, TelemetrySnapshot, VehicleEndpoint
+from uavcore.localhost import free_udp_ports
 
 HOME = (47.397742, 8.545594, 488.0)
 CLIENT_SYSID = 245
@@ -166,18 +166,7 @@ class FakeFirmware:
         return (self.armed, self.custom_mode, self.accepted_target, tuple(self._params.sets))
 
 
-def free_ports(n: int) -> list[int]:
-    """``n`` distinct UDP ports free on loopback right now."""
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
+free_ports = free_udp_ports
 
 
 def free_plan(gcs_link: bool = True) -> PortPlan:
