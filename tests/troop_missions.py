@@ -26,6 +26,8 @@ def straight_troop(
     spacing_m: float = 10.0,
     extra: str = "",
     description: str = "",
+    max_accel_m_s2: float = 1.5,
+    hold_after_s: float = 1.0,
 ) -> str:
     """A troop flying ``north_m`` [m] north on waypoints, then ``extra`` TOML appended
     (more [formation] keys first, then other tables)."""
@@ -38,8 +40,8 @@ kind = "waypoints"
 [reference.waypoints]
 points_m = [[{north_m}, 0.0, 0.0]]
 cruise_speed_m_s = {cruise_speed_m_s}
-max_accel_m_s2 = 1.5
-hold_after_s = 1.0
+max_accel_m_s2 = {max_accel_m_s2}
+hold_after_s = {hold_after_s}
 
 [formation]
 vehicles = {vehicles}

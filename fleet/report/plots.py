@@ -106,6 +106,19 @@ def _save(fig: Figure, path: Path) -> None:
     plt.close(fig)
 
 
+def _finish(
+    fig: Figure, ax: Axes, path: Path, title: str, xlabel: str, ylabel: str, caption: str
+) -> FigureFile:
+    """Labels, title, grid and legend of a 2-D figure; save it; its FigureFile."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    _save(fig, path)
+    return FigureFile(path, title, caption)
+
+
 def _leader_series(flight: Flight, axis: int) -> FloatArray:
     k = len(flight.t_s)
     li = np.maximum(flight.leader, 0)
@@ -140,25 +153,19 @@ def _leader_axes(run: RunFolder, flight: Flight, ref: _Ref | None, out: Path) ->
         ax.plot(tm[mission], sign * y[mission], color=_colour(0), lw=2.2, label="leader (flown)")
         for k, t in enumerate(handovers):
             ax.axvline(t, color="r", ls=":", label="leader change" if k == 0 else None)
-        ax.set_xlabel("mission time [s]")
-        ax.set_ylabel(ylabel)
-        ax.set_title(f"Fig {fig_no}: leader {what} against the reference")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best")
         name = f"fig{fig_no:02d}_leader_{'xyz'[axis]}.png"
-        _save(fig, out / name)
         note = " Z is the altitude, -down in the NED mission frame." if axis == 2 else ""
         files.append(
-            FigureFile(
-                out / name,
-                f"Fig {fig_no}: leader {what} against the reference",
+            _finish(
+                fig, ax, out / name, f"Fig {fig_no}: leader {what} against the reference",
+                "mission time [s]", ylabel,
                 f"The leader's {what} position (solid) and the planned troop path "
                 f"(dashed) over mission time.{note} The paper shows the leader "
                 "following the step inputs, then the parabolic path, with a small "
                 "lag at the steps; the two curves should overlap except for that "
                 "lag.",
             )
-        )
+        )  # fmt: skip
     return files
 
 
@@ -234,24 +241,16 @@ def _paths_2d(run: RunFolder, flight: Flight, ref: _Ref | None, out: Path) -> Fi
             ax.plot(*p[good[-1], :2], "x", color=_colour(i), ms=6)
     _formation_snapshots(ax, flight)
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("X north [m]")
-    ax.set_ylabel("Y east [m]")
-    title = "Fig 5 (and Fig 13 in plan view): troop paths in 2-D"
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    path = out / "fig05_paths_2d.png"
-    _save(fig, path)
-    return FigureFile(
-        path,
-        title,
+    return _finish(
+        fig, ax, out / "fig05_paths_2d.png",
+        "Fig 5 (and Fig 13 in plan view): troop paths in 2-D", "X north [m]", "Y east [m]",
         "Plan view, north on the horizontal axis (the paper's X) and east vertical "
         "(Y), equal scale; o marks take-off, x landing, grey triangles the troop "
         "every 20 s of mission time. Obstacles are filled, their safety regions "
         "(points within s_d of the rectangle) shaded and the detour circles "
         "dashed. The paper's troop follows the path in formation and bypasses "
         "each obstacle on a half circle, every member outside the safety regions.",
-    )
+    )  # fmt: skip
 
 
 def _formation_snapshots(ax: Axes, flight: Flight, every_s: float = 20.0) -> None:
@@ -391,18 +390,11 @@ def _separation(
             if conv is not None:
                 ax.axvline(conv, color=c, ls=":", lw=1.0)
         _shade(ax, flight.transitions_s, "tab:purple", "shape change (skipped)")
-        ax.set_xlabel("mission time [s]")
-        ax.set_ylabel(f"separation in {what} [m]")
-        title = f"Fig {fig_no}: leader-follower separation in {what}"
-        ax.set_title(title)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
         name = f"fig{fig_no:02d}_separation_{'xy'[axis]}.png"
-        _save(fig, out / name)
         files.append(
-            FigureFile(
-                out / name,
-                title,
+            _finish(
+                fig, ax, out / name, f"Fig {fig_no}: leader-follower separation in {what}",
+                "mission time [s]", f"separation in {what} [m]",
                 f"Each follower's position minus the leader's in {what} (solid), "
                 "its slot offset (dashed, 10 m in magnitude for the paper's "
                 f"troop) and the ± {band_m:g} m band of "
@@ -410,7 +402,7 @@ def _separation(
                 "convergence times. The paper shows both followers converging "
                 "to the 10 m separation and keeping it.",
             )
-        )
+        )  # fmt: skip
     return files
 
 
@@ -435,24 +427,17 @@ def _velocities(run: RunFolder, flight: Flight, ref: _Ref | None, out: Path) -> 
             up = np.interp(flight.t_s, air.t_s, air.airborne[i].astype(float)) > 0.5
             v = np.where(up, m.vel_ned_m_s[:, axis], np.nan)
             ax.plot(tm, v, color=_colour(i), lw=1.1, label=_name(run, i, flight))
-        ax.set_xlabel("mission time [s]")
-        ax.set_ylabel(f"{what} [m/s]")
-        title = f"Fig {fig_no} (and Fig 14): velocity {what} of every member"
-        ax.set_title(title)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
         name = f"fig{fig_no:02d}_velocity_{'xy'[axis]}.png"
-        _save(fig, out / name)
         files.append(
-            FigureFile(
-                out / name,
-                title,
+            _finish(
+                fig, ax, out / name, f"Fig {fig_no} (and Fig 14): velocity {what} of every member",
+                "mission time [s]", f"{what} [m/s]",
                 f"Every member's {what} over the airborne flight, with the planned "
                 "path's velocity dashed and the obstacle bypasses shaded. The "
                 "paper shows the followers' velocities converging to the leader's "
                 "(Figs 9-10) and settling back after each bypass (Fig 14).",
             )
-        )
+        )  # fmt: skip
     return files
 
 
@@ -482,23 +467,15 @@ def _distance(
     ax.plot(s.mission_t_s, low, "k", lw=1.5, label="minimum over pairs")
     if limit_m is not None:
         ax.axhline(limit_m, color="r", ls="--", label=f"protected region {limit_m:g} m")
-    ax.set_xlabel("mission time [s]")
-    ax.set_ylabel("inter-vehicle distance (3-D) [m]")
-    title = "Minimum inter-vehicle distance (protected region)"
-    ax.set_title(title)
     ax.set_ylim(bottom=0.0)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    path = out / "min_distance.png"
-    _save(fig, path)
-    return FigureFile(
-        path,
-        title,
+    return _finish(
+        fig, ax, out / "min_distance.png", "Minimum inter-vehicle distance (protected region)",
+        "mission time [s]", "inter-vehicle distance (3-D) [m]",
         f"3-D distance between every pair of members while both are airborne "
         f"({s.source}); the black curve is the smallest. It must stay above the "
         "red protected-region line (the paper's 10 m between followers and "
         "leader).",
-    )
+    )  # fmt: skip
 
 
 def _clearance(run: RunFolder, flight: Flight, limit_m: float, out: Path) -> FigureFile | None:
@@ -518,23 +495,15 @@ def _clearance(run: RunFolder, flight: Flight, limit_m: float, out: Path) -> Fig
         low = np.where(np.isfinite(low), low, np.nan)
         ax.plot(s.mission_t_s, low, color=_colour(k), lw=1.3, label=f"{name} (closest member)")
     ax.axhline(limit_m, color="r", ls="--", label=f"safety distance {limit_m:g} m")
-    ax.set_xlabel("mission time [s]")
-    ax.set_ylabel("plan-view clearance [m]")
     ax.set_ylim(0.0, max(4.0 * limit_m, 10.0))
-    title = "Clearance from each obstacle (safety region)"
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    path = out / "clearance.png"
-    _save(fig, path)
-    return FigureFile(
-        path,
-        title,
+    return _finish(
+        fig, ax, out / "clearance.png", "Clearance from each obstacle (safety region)",
+        "mission time [s]", "plan-view clearance [m]",
         "Plan-view distance from each obstacle's rectangle to the closest airborne "
         "member (axis cut at four times the safety distance). It must stay above "
         "the red line: the paper's 20 m safety region, kept by every member "
         "during the bypass.",
-    )
+    )  # fmt: skip
 
 
 def write_figures(

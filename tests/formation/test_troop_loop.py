@@ -211,34 +211,16 @@ def test_paper_obstacles_keeps_the_formation_through_the_bypasses(
 
 # --- reconfiguration -----------------------------------------------------------------------
 
-RECONFIG = """
-[mission]
-name = "reconfig"
-description = "5 vehicles: v -> line -> custom (mirrored v, slots swap) -> column (commanded)"
-
-[origin]
-lat_deg = 47.397742
-lon_deg = 8.545594
-alt_amsl_m = 488.0
-
-[takeoff]
-altitude_m = 10.0
-
-[reference]
-kind = "waypoints"
-
-[reference.waypoints]
-points_m = [[220.0, 0.0, 0.0]]
-cruise_speed_m_s = 2.0
-max_accel_m_s2 = 1.0
-hold_after_s = 2.0
-
-[formation]
-vehicles = 5
-shape = "v"
-spacing_m = 10.0
-min_separation_m = 10.0
-transition_s = 8.0
+RECONFIG = straight_troop(
+    "reconfig",
+    north_m=220.0,
+    cruise_speed_m_s=2.0,
+    max_accel_m_s2=1.0,
+    hold_after_s=2.0,
+    vehicles=5,
+    shape="v",
+    description="5 vehicles: v -> line -> custom (mirrored v, slots swap) -> column (commanded)",
+    extra="""transition_s = 8.0
 approach_speed_m_s = 4.0
 custom_offsets_m = [[0, 0, 0], [-15, -15, 0], [-15, 15, 0], [-30, -30, 0], [-30, 30, 0]]
 
@@ -250,7 +232,8 @@ spacing_m = 15.0
 [[formation.events]]
 t_s = 26.0
 shape = "custom"
-"""
+""",
+)
 RECONFIG_SHAPES = [(8.0, "line", 15.0), (26.0, "custom", 15.0), (44.0, "column", 15.0)]
 RECONFIG_COMMANDS = [
     ShapeCommandAt(44.0, "column", 15.0),  # accepted
