@@ -10,9 +10,10 @@ SIGTERM, SIGKILL, each with a bounded wait) and writes ``run.json``.
 No orphans: every child is started with ``PR_SET_PDEATHSIG`` (Linux), so it gets SIGTERM
 if the launcher itself dies, and is stopped by PID in a ``finally``. A companion that
 crashes does not stop the run: its autopilot fails safe and the troop goes on (the
-member's exit status is recorded and fails the report). Ctrl-C asks every companion to
-end its flight (their ``[failsafe] on_signal``: land), keeps the SITL running so they
-can, and stops everything after ``SIGNAL_GRACE_S``; a second Ctrl-C stops at once.
+member's exit status is recorded and fails the report). Ctrl-C makes every companion
+command its ``[failsafe] on_signal`` (land) and exit; the SITL runs until they have
+exited (at most ``SIGNAL_GRACE_S``), then everything is stopped; a second Ctrl-C stops
+at once.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from fleet.setup import API_LOCAL, RunPlan
 from uavcore.localhost import stop_process, udp_port_free
 
 SIGNAL_GRACE_S = 30.0
-"""After Ctrl-C, wall seconds the companions get to land before everything is stopped."""
+"""After Ctrl-C, wall seconds the companions get to command their safe state and exit."""
 _PR_SET_PDEATHSIG = 1
 _SITL_LINE = re.compile(r"t=\s*([\d.]+)s\s+x\s*([\d.]+)")
 _PHASE_LINE = re.compile(r"phase (\w+)")

@@ -76,7 +76,7 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.sitl
-def test_ctrl_c_lands_stops_everything_and_leaves_no_orphans(tmp_path: Path) -> None:
+def test_ctrl_c_commands_land_stops_everything_and_leaves_no_orphans(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "fleet", "run", str(MISSIONS / "paper_free.toml"), "--out",
@@ -104,3 +104,5 @@ def test_ctrl_c_lands_stops_everything_and_leaves_no_orphans(tmp_path: Path) -> 
     assert not [c for c in children if _alive(c)], "processes left behind"
     run = (out / "run.json").read_text()
     assert '"interrupted": true' in run
+    # member 0 was taking off: its companion commanded LAND before exiting
+    assert "safe state: land" in (out / "member0" / "events.log").read_text()
