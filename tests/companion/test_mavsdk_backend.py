@@ -45,7 +45,11 @@ MAVSDK_RMSE_MAX_M = 0.13
 (max error 0.143 m) on 2026-12-15, 2-core machine, sitl-sim --clock realtime; the same as
 the pymavlink lockstep flight (0.065 m): MAVSDK adds no visible delay. Loosened x2, like
 tests/data/companion_thresholds.toml."""
-MAVSDK_MAX_ERROR_MAX_M = 0.29
+MAVSDK_MAX_ERROR_MAX_M = 0.45
+"""The largest single error of a real-time flight depends on the shared VM's scheduling:
+0.143 m typically, 0.303 m once in six fresh-clone CI runs (RMSE 0.067 m in that run,
+normal): a late tick or two. The RMSE bound above is the tracking check; this one catches
+a diverging flight."""
 """Max 3-D error limit of the same flight (measured 0.143 m, x2)."""
 FLIGHT_WALL_S = 120.0
 """Bound of the realtime flight (measured 39 s: 8.5 s take-off, 18 s mission, 12 s landing)."""
