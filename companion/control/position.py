@@ -221,16 +221,19 @@ def limit_thrust_vector(
 def attitude_from_thrust(force_ned_n: FloatArray, yaw_rad: float) -> FloatArray:
     """Attitude ``q_frd_to_ned`` whose -z body axis is along ``force_ned_n`` and Z-Y-X yaw is
     ``yaw_rad``. The force must point upward (``F_z < 0``) and must not be horizontal."""
-    f = np.asarray(force_ned_n, dtype=float)
-    n = float(np.linalg.norm(f))
-    if n <= 0.0 or f[2] >= 0.0:
-        raise ValueError(f"force_ned_n: must point upward (z < 0), got {f.tolist()}")
-    z_b = -f / n
-    y_c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
-    x_b = np.cross(y_c, z_b)
-    x_b /= np.linalg.norm(x_b)  # non-zero: z_b has a positive down component
-    y_b = np.cross(z_b, x_b)
-    r = np.column_stack([x_b, y_b, z_b])
+    fx, fy, fz = np.asarray(force_ned_n, dtype=float).tolist()
+    n = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if n <= 0.0 or fz >= 0.0:
+        raise ValueError(f"force_ned_n: must point upward (z < 0), got {[fx, fy, fz]}")
+    # body z along -force, body x = y_c x z_b (normalised), body y = z_b x x_b; in floats,
+    # as numpy's cross/norm/column_stack cost ~50 us per call on 3-vectors
+    zx, zy, zz = -fx / n, -fy / n, -fz / n
+    cx, cy = -math.sin(yaw_rad), math.cos(yaw_rad)  # y_c = (cx, cy, 0)
+    xx, xy, xz = cy * zz, -cx * zz, cx * zy - cy * zx
+    xn = math.sqrt(xx * xx + xy * xy + xz * xz)  # non-zero: z_b has a positive down part
+    xx, xy, xz = xx / xn, xy / xn, xz / xn
+    yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
+    r = np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]])
     return quat_from_matrix(r)
 
 

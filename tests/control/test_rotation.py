@@ -118,3 +118,21 @@ def test_as_vector_is_readonly_and_checked() -> None:
         rot.as_vector([1, 2], 3, "pos_ned_m")
     with pytest.raises(ValueError, match="finite"):
         rot.as_vector([1, 2, math.nan], 3, "pos_ned_m")
+
+
+def test_single_quaternion_fast_paths_match_the_broadcast_paths() -> None:
+    """One (4,) quaternion takes scalar math; a (k, 4) stack takes numpy: same results."""
+    rng = np.random.default_rng(7)
+    q = rng.normal(size=(500, 4)) * rng.uniform(0.1, 10.0, size=(500, 1))
+    unit = rot.quat_normalize(q)  # the stack path
+    euler = rot.euler_zyx_from_quat(unit)
+    for i in range(len(q)):
+        np.testing.assert_array_equal(rot.quat_normalize(q[i]), unit[i])
+        np.testing.assert_allclose(rot.euler_zyx_from_quat(unit[i]), euler[i], atol=1e-15)
+        back = rot.quat_from_matrix(rot.rotation_matrix(unit[i]))
+        np.testing.assert_allclose(back, rot.quat_canonical(unit[i]), atol=1e-14)
+    for bad in ([0.0, 0.0, 0.0, 0.0], [math.nan, 1.0, 0.0, 0.0], [math.inf, 0.0, 0.0, 0.0]):
+        with pytest.raises(ValueError):
+            rot.quat_normalize(bad)
+    with pytest.raises(ValueError):
+        rot.as_vector([1.0, math.nan, 0.0], 3)
