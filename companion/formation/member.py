@@ -184,6 +184,8 @@ class TroopMember:
         if not 0 <= member < plan.n:
             raise ValueError(f"member {member} is not in 0..{plan.n - 1}")
         self.plan = plan
+        sep = plan.separation
+        self._leader_separation = replace(sep, margin_m=min(sep.margin_m, LEADER_MARGIN_M))
         self.member = member
         self.shape = plan.spec.shape
         self.spacing_m = plan.spec.spacing_m
@@ -498,9 +500,8 @@ class TroopMember:
                 vel.append(np.zeros(3))
         if not pos:
             return ref, False
-        params = self.plan.separation
-        if self._mode is Mode.LEAD:  # the followers give way; the leader only at the limit
-            params = replace(params, margin_m=min(params.margin_m, LEADER_MARGIN_M))
+        # the followers give way; the leader only at the limit
+        params = self._leader_separation if self._mode is Mode.LEAD else self.plan.separation
         c = separation_correction(own.pos_ned_m, pos, params, own.vel_ned_m_s, vel)
         if not c.active:
             return ref, False

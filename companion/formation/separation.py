@@ -154,7 +154,10 @@ def separation_correction(
     push = np.zeros(3)
     vpush = np.zeros(3)
     active = False
-    for pj, vj in zip(peers, pvel, strict=True):
+    # only peers near the activation distance can push (w = 0 beyond it): one vectorised
+    # distance test first, so a large fleet costs one numpy call, not one loop pass per peer
+    near = np.sum((peers - pos) ** 2, axis=1) < (p.activation_distance_m + 1e-6) ** 2
+    for pj, vj in zip(peers[near], pvel[near], strict=True):
         rel = pos - pj
         d = float(np.linalg.norm(rel))
         w = smoothstep_weight(d, p)

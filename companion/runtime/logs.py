@@ -77,6 +77,11 @@ class TrackingStats:
         return math.sqrt(self.sum_sq_m2 / self.n) if self.n else None
 
 
+def _floats(a: Any) -> list[float]:
+    """``a`` as a list of Python floats (one numpy call instead of one per element)."""
+    return list(np.asarray(a, dtype=float).tolist())
+
+
 @dataclass
 class RunLogs:
     """The files of one run and the figures of its summary.
@@ -155,16 +160,18 @@ class RunLogs:
         def f(v: Any) -> Any:
             return "" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.5g}"
 
+        def fs(a: Any) -> list[Any]:
+            return [f(x) for x in _floats(a)]
+
         t = terms or {}
         vals: list[Any] = [f"{t_s:.3f}", stamp_ms, phase]
-        vals += [f(float(x)) for x in pos_ned_m] + [f(float(x)) for x in vel_ned_m_s]
-        vals += [f(math.degrees(float(x))) for x in euler_rad]
-        vals += [f(float(x)) for x in (ref_pos_ned_m if ref_pos_ned_m is not None else nan3)]
-        vals += [f(float(x)) for x in (ref_vel_ned_m_s if ref_vel_ned_m_s is not None else nan3)]
-        vals += [f(float(x)) for x in (q if q is not None else (math.nan,) * 4)]
+        vals += fs(pos_ned_m) + fs(vel_ned_m_s) + [f(math.degrees(x)) for x in _floats(euler_rad)]
+        vals += fs(ref_pos_ned_m if ref_pos_ned_m is not None else nan3)
+        vals += fs(ref_vel_ned_m_s if ref_vel_ned_m_s is not None else nan3)
+        vals += fs(q if q is not None else (math.nan,) * 4)
         vals += [f(thrust), f(t.get("thrust_norm"))]
         for k in ("error", "vel_des", "chi1", "chi2"):
-            vals += [f(float(x)) for x in t.get(k, nan3)]
+            vals += fs(t.get(k, nan3))
         vals += list(t.get("saturation", ("", "", "")))
         vals.append(guard)
         self._csv.writerow(vals)

@@ -209,8 +209,15 @@ def run_flight(
     monitor = FailsafeMonitor(profile, spec.failsafe.telemetry_stale_s)
     frame = NedFrame(cfg.mission.origin.geo())
 
+    last: list[tuple[TelemetrySnapshot, VehicleState | None]] = []
+
     def frame_of(snap: TelemetrySnapshot) -> VehicleState | None:
-        return state_in_mission_frame(snap, frame)
+        # a tick asks several times for the same (immutable) snapshot: convert it once
+        if last and last[0][0] is snap:
+            return last[0][1]
+        state = state_in_mission_frame(snap, frame)
+        last[:] = [(snap, state)]
+        return state
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
         monitor.on_signal(signum)
