@@ -394,6 +394,10 @@ class MavsdkLink:
         with self._cond:
             return self._s
 
+    def time_boot_ms(self) -> int | None:
+        with self._cond:
+            return self._s.time_boot_ms
+
     def poll(self, timeout_s: float, stop: Callable[[], bool] | None = None) -> int:
         """Wait at most ``timeout_s`` [s] for telemetry updates, returning early once
         ``stop()`` is true (checked after each update). Returns the updates seen."""

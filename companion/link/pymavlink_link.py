@@ -16,6 +16,17 @@
   not correctly signed, except RADIO_STATUS (as PX4 and ArduPilot accept it from
   radios); a dropped frame is BAD_DATA to us and counted by ``mav.signing``.
 
+Receiving: over UDP without signing, :meth:`PymavlinkLink.poll` reads the datagrams
+itself (through the connection's own ``recv``, which also learns ``udpin``'s peer),
+splits them by their headers (:func:`uavcore.mavlink_frames.split_frames`; a
+datagram may hold several packets) and accepts or rejects each packet as pymavlink's
+parser does: unknown incompat flags and bad CRCs are dropped (counted in
+``mav.total_receive_errors``, with garbage runs and a truncated tail), unknown
+message ids are accepted. Only the autopilot's messages that the telemetry or the
+link read are decoded by pymavlink; the others give their ``time_boot_ms`` from
+their bytes (:mod:`companion.link.wire_layout`). Other transports and signed links
+use pymavlink's ``recv_msg``. Either way ``stop()`` is checked before every message.
+
 ``udpin`` waits for the autopilot to speak first (as MAVSDK's ``udpin://``): writes
 before the first received datagram go nowhere. ``udpout`` speaks first (our heartbeat
 tells the autopilot where to send).
@@ -27,6 +38,7 @@ import contextlib
 import os
 import struct
 import time
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
 from pathlib import Path
@@ -40,8 +52,13 @@ from companion.link.api import AttitudeCommand, AutopilotInfo, CommandResult
 from companion.link.commands import CommandTracker
 from companion.link.profiles import ARDUPILOT_DATA_STREAMS_HZ, Profile
 from companion.link.telemetry import MavlinkTelemetry, TelemetrySnapshot
+from companion.link.wire_layout import crc_ok, read_uint32, wire_layouts
+from uavcore.mavlink_frames import IFLAG_SIGNED, Frame, split_frames
 
 mavutil.set_dialect("ardupilotmega")
+_LAYOUTS = wire_layouts(mavutil.mavlink.mavlink_map)
+_LINK_MESSAGES = frozenset(("COMMAND_ACK", "PARAM_VALUE"))
+"""Messages the link itself reads (beyond what :class:`MavlinkTelemetry` reads)."""
 
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_NAV_LAND = 21
@@ -106,6 +123,8 @@ class PymavlinkLink:
         self.tx_messages = 0
         self.setpoints_sent = 0
         self.rx_errors = 0
+        self._datagrams = False
+        self._pending: deque[Frame] = deque()
 
     # --- connection -------------------------------------------------------------------
 
@@ -124,6 +143,7 @@ class PymavlinkLink:
         except Exception as exc:  # pymavlink raises OSError, SerialException, ...
             raise ConnectionError(f"cannot open {self.url}: {exc}") from None
         self._conn.mav.robust_parsing = True
+        self._datagrams = isinstance(self._conn, mavutil.mavudp) and self.signing_key is None
         if self.signing_key is not None:
             self._conn.setup_signing(
                 self.signing_key,
@@ -137,6 +157,7 @@ class PymavlinkLink:
 
     def close(self) -> None:
         self._commands.cancel_all()
+        self._pending.clear()
         if self._conn is not None:
             with contextlib.suppress(Exception):
                 self._conn.close()
@@ -157,10 +178,13 @@ class PymavlinkLink:
     # --- receiving --------------------------------------------------------------------
 
     def poll(self, timeout_s: float, stop: Callable[[], bool] | None = None) -> int:
-        """Receive for at most ``timeout_s`` [s], returning early once ``stop()`` is true."""
+        """Receive for at most ``timeout_s`` [s], returning early once ``stop()`` is true
+        (checked before each message). Returns the packets taken, rejected ones included."""
         conn = self._conn
         if conn is None:
             raise ConnectionError("not connected")
+        if self._datagrams:
+            return self._poll_datagrams(conn, timeout_s, stop)
         n = 0
         deadline = time.monotonic() + max(timeout_s, 0.0)
         while True:
@@ -180,11 +204,75 @@ class PymavlinkLink:
                 conn.select(min(remaining, 0.02))
                 continue
             n += 1
+            if msg.get_type() != "BAD_DATA":
+                self._handle(msg, now)
+
+    def _poll_datagrams(self, conn: Any, timeout_s: float, stop: Callable[[], bool] | None) -> int:
+        """:meth:`poll` of an unsigned UDP link: datagrams split by their headers, only
+        the messages we read decoded (see :meth:`_take_frame`)."""
+        pending = self._pending
+        n = 0
+        deadline = time.monotonic() + max(timeout_s, 0.0)
+        while True:
+            if stop is not None and stop():
+                return n
+            if pending:
+                n += 1
+                self._take_frame(pending.popleft(), time.monotonic())
+                continue
+            try:
+                data = conn.recv()  # mavudp.recv: recvfrom, and learns udpin's peer
+            except OSError:
+                self.rx_errors += 1
+                data = b""
+            if data:
+                if conn.first_byte:
+                    conn.auto_mavlink_version(data)
+                split = split_frames(data)
+                pending.extend(split.frames)
+                n += split.garbage_runs
+                conn.mav.total_receive_errors += split.garbage_runs + (split.rest < len(data))
+                continue
+            now = time.monotonic()
+            self._commands.tick(now)
+            remaining = deadline - now
+            if remaining <= 0.0:
+                return n
+            conn.select(min(remaining, 0.02))
+
+    def _take_frame(self, frame: Frame, now: float) -> None:
+        """One packet of an unsigned link, accepted or rejected as pymavlink's parser does
+        (incompat flags, CRC; unknown ids unchecked); the autopilot's messages that
+        :class:`MavlinkTelemetry` or the link read are decoded, the others only give
+        their ``time_boot_ms``."""
+        data = frame.data
+        if frame.incompat_flags & ~IFLAG_SIGNED or (
+            (layout := _LAYOUTS.get(frame.msgid)) is not None and not crc_ok(data, layout.crc_extra)
+        ):
+            self._conn.mav.total_receive_errors += 1
+            return
+        ours = frame.sysid == self.sysid and frame.compid == 1
+        if (
+            ours
+            and layout is not None
+            and (layout.name in _LINK_MESSAGES or self._telemetry.needs_fields(layout.name))
+        ):
+            try:
+                msg = self._conn.mav.decode(bytearray(data))
+            except mavutil.mavlink.MAVError:
+                self._conn.mav.total_receive_errors += 1
+                return
             self._handle(msg, now)
+            return
+        self.rx_messages += 1
+        self._log(data)
+        if ours:
+            offset = None if layout is None else layout.time_boot_ms_offset
+            stamp = None if offset is None else read_uint32(data, offset)
+            self._telemetry.touch(frame.sysid, frame.compid, stamp, now)
 
     def _handle(self, msg: Any, now: float) -> None:
-        if msg.get_type() == "BAD_DATA":
-            return
+        """One decoded message (not BAD_DATA): count, tlog, telemetry, ACKs, parameters."""
         self.rx_messages += 1
         self._log(bytes(msg.get_msgbuf()))
         if not self._telemetry.update(msg, now):
@@ -211,6 +299,9 @@ class PymavlinkLink:
 
     def telemetry(self) -> TelemetrySnapshot:
         return self._telemetry.snapshot()
+
+    def time_boot_ms(self) -> int | None:
+        return self._telemetry.time_boot_ms
 
     # --- sending ----------------------------------------------------------------------
 

@@ -19,9 +19,8 @@ used: it is relative to each vehicle's own home and arrives at a lower rate (30 
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -140,38 +139,82 @@ def state_in_mission_frame(snap: TelemetrySnapshot, frame: NedFrame) -> VehicleS
     )
 
 
-@dataclass
+_NO_TELEMETRY: dict[str, Any] = vars(TelemetrySnapshot()).copy()
+"""Every field of :class:`TelemetrySnapshot` at its "not received yet" default."""
+
+
 class MavlinkTelemetry:
     """Decodes pymavlink messages of one autopilot (sysid, component 1) into a snapshot.
+
+    The fields are kept mutable; :meth:`snapshot` builds the immutable
+    :class:`TelemetrySnapshot` on demand and caches it until the next change, so taking
+    a message costs a few dict stores and reading :attr:`time_boot_ms` between messages
+    builds nothing.
 
     Args:
         sysid: the vehicle's system id; messages from other systems are ignored.
         max_texts: how many STATUSTEXTs to keep.
     """
 
-    sysid: int
-    max_texts: int = 50
-    _s: TelemetrySnapshot = field(default_factory=TelemetrySnapshot)
-    _have_quaternion: bool = False
+    def __init__(self, sysid: int, max_texts: int = 50) -> None:
+        self.sysid = sysid
+        self.max_texts = max_texts
+        self._f: dict[str, Any] = dict(_NO_TELEMETRY)
+        self._snap: TelemetrySnapshot | None = None
+        self._have_quaternion = False
 
     def snapshot(self) -> TelemetrySnapshot:
-        """The newest telemetry (immutable)."""
-        return self._s
+        """The newest telemetry (immutable; the same object until the next change)."""
+        snap = self._snap
+        if snap is None:
+            # what TelemetrySnapshot(**self._f) builds (the fields are exactly the
+            # dataclass's), without its 25 frozen-attribute stores: ~0.3 us, not ~3.5 us
+            snap = object.__new__(TelemetrySnapshot)
+            snap.__dict__.update(self._f)
+            self._snap = snap
+        return snap
+
+    @property
+    def time_boot_ms(self) -> int | None:
+        """``snapshot().time_boot_ms`` without building a snapshot [ms]."""
+        t: int | None = self._f["time_boot_ms"]
+        return t
+
+    def needs_fields(self, name: str) -> bool:
+        """True if :meth:`update` would read fields of a ``name`` message other than
+        ``time_boot_ms`` now (ATTITUDE is not read once ATTITUDE_QUATERNION arrives);
+        for any other message :meth:`touch` is the same update."""
+        return name in _HANDLERS and not (name == "ATTITUDE" and self._have_quaternion)
 
     def _set(self, **kw: Any) -> None:
-        self._s = dataclasses.replace(self._s, **kw)
+        self._f.update(kw)
+        self._snap = None
+
+    def touch(self, sysid: int, compid: int, stamp_ms: int | None, wall_s: float) -> bool:
+        """Take a message whose only field read is its ``time_boot_ms`` (``stamp_ms``
+        [ms], None if it has none), from (``sysid``, ``compid``), received at monotonic
+        ``wall_s`` [s]; True if it was ours. Same as :meth:`update` for such messages."""
+        if sysid != self.sysid or compid != 1:
+            return False
+        f = self._f
+        newest = f["time_boot_ms"]
+        if stamp_ms is not None and (newest is None or stamp_ms > newest):
+            f["time_boot_ms"] = stamp_ms
+        f["wall_rx_s"] = wall_s
+        self._snap = None
+        return True
 
     def update(self, msg: Any, wall_s: float) -> bool:
         """Take one message received at monotonic ``wall_s`` [s]; True if it was ours."""
-        if msg.get_srcSystem() != self.sysid or msg.get_srcComponent() != 1:
-            return False
-        name = msg.get_type()
         stamp = getattr(msg, "time_boot_ms", None)
-        newest = self._s.time_boot_ms
-        if stamp is not None and (newest is None or stamp > newest):
-            newest = int(stamp)
-        self._set(time_boot_ms=newest, wall_rx_s=wall_s)
-        handler = _HANDLERS.get(name)
+        if not self.touch(
+            msg.get_srcSystem(),
+            msg.get_srcComponent(),
+            None if stamp is None else int(stamp),
+            wall_s,
+        ):
+            return False
+        handler = _HANDLERS.get(msg.get_type())
         if handler is not None:
             handler(self, msg, wall_s)
         return True
@@ -190,7 +233,7 @@ class MavlinkTelemetry:
             custom_mode=int(m.custom_mode),
             system_status=int(m.system_status),
             heartbeat_wall_s=wall_s,
-            heartbeat_count=self._s.heartbeat_count + 1,
+            heartbeat_count=self._f["heartbeat_count"] + 1,
             mavlink_version=1 if bytes(m.get_msgbuf()[:1]) == b"\xfe" else 2,
         )
 
@@ -234,10 +277,9 @@ class MavlinkTelemetry:
 
     def _statustext(self, m: Any, wall_s: float) -> None:
         text = m.text if isinstance(m.text, str) else bytes(m.text).decode("utf-8", "replace")
-        texts = (*self._s.statustexts, (int(self._s.time_boot_ms or 0), int(m.severity), text))
-        self._set(
-            statustexts=texts[-self.max_texts :], statustext_count=self._s.statustext_count + 1
-        )
+        f = self._f
+        texts = (*f["statustexts"], (int(f["time_boot_ms"] or 0), int(m.severity), text))
+        self._set(statustexts=texts[-self.max_texts :], statustext_count=f["statustext_count"] + 1)
 
 
 _HANDLERS = {
@@ -250,3 +292,5 @@ _HANDLERS = {
     "SYS_STATUS": MavlinkTelemetry._sys_status,
     "STATUSTEXT": MavlinkTelemetry._statustext,
 }
+DECODED_MESSAGES = frozenset(_HANDLERS)
+"""Message names whose fields :meth:`MavlinkTelemetry.update` reads beyond ``time_boot_ms``."""

@@ -95,7 +95,7 @@ class AutopilotTicker:
 
     def wait(self, link: AutopilotLink, max_wall_s: float) -> Tick | None:
         def due() -> bool:
-            t = link.telemetry().time_boot_ms
+            t = link.time_boot_ms()  # after every message: the cheap read
             return t is not None and t >= self.next_ms
 
         link.poll(max_wall_s, due)

@@ -100,3 +100,40 @@ def test_statustexts_are_counted() -> None:
     s = tel.snapshot()
     assert s.statustext_count == 3 and [t[2] for t in s.statustexts] == ["text 1", "text 2"]
     assert not math.isnan(s.statustexts[0][0])
+
+
+def test_snapshot_is_cached_until_the_next_message_and_equals_the_constructor() -> None:
+    import dataclasses
+
+    from companion.link.telemetry import TelemetrySnapshot
+
+    tel = MavlinkTelemetry(sysid=1)
+    assert tel.snapshot() == TelemetrySnapshot() and tel.time_boot_ms is None
+    tel.update(_encode(_gpi(47.4, 8.5, 500.0, t_ms=1500)), 2.0)
+    tel.update(_encode(mav2.MAVLink_heartbeat_message(2, 12, 129, 7, 4, 3)), 2.5)
+    s = tel.snapshot()
+    assert tel.snapshot() is s  # nothing changed: no rebuild
+    fields = {f.name: getattr(s, f.name) for f in dataclasses.fields(TelemetrySnapshot)}
+    assert s == TelemetrySnapshot(**fields) and vars(s) == fields
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.time_boot_ms = 0  # type: ignore[misc]
+    assert tel.time_boot_ms == s.time_boot_ms == 1500 and s.heartbeat_count == 1
+    # an older stamp does not move time back; the wall time still advances
+    assert tel.touch(1, 1, 1400, 3.0) and tel.time_boot_ms == 1500
+    s2 = tel.snapshot()
+    assert s2 is not s and s2.wall_rx_s == 3.0 and s.wall_rx_s == 2.5  # old one unchanged
+    assert not tel.touch(2, 1, 9999, 4.0) and not tel.touch(1, 191, 9999, 4.0)
+    assert tel.snapshot() is s2 and tel.time_boot_ms == 1500
+    assert tel.touch(1, 1, 1600, 5.0) and tel.snapshot().time_boot_ms == 1600
+
+
+def test_attitude_fields_are_needed_only_until_the_quaternion_arrives() -> None:
+    tel = MavlinkTelemetry(sysid=1)
+    assert tel.needs_fields("ATTITUDE") and tel.needs_fields("GLOBAL_POSITION_INT")
+    assert not tel.needs_fields("LOCAL_POSITION_NED") and not tel.needs_fields("COMMAND_ACK")
+    q = quat_from_euler_zyx(0.0, 0.0, 0.5)
+    tel.update(_encode(mav2.MAVLink_attitude_quaternion_message(10, *map(float, q), 0, 0, 0)), 0)
+    assert not tel.needs_fields("ATTITUDE") and tel.needs_fields("ATTITUDE_QUATERNION")
+    before = tel.snapshot().q_frd_to_ned
+    tel.update(_encode(mav2.MAVLink_attitude_message(20, 1.0, 0.0, 0.0, 0, 0, 0)), 0.0)
+    assert tel.snapshot().q_frd_to_ned == before and tel.time_boot_ms == 20
