@@ -11,14 +11,18 @@ Prints (issue 7, item 5):
     real-time factor >= 1 (lockstep runs as fast as the processes allow, so >= 1 means
     the fleet can keep up with the wall clock);
 (c) memory per companion process: resident set size (VmRSS) of every companion, sampled
-    every 0.5 s during the runs; median of the per-process peaks.
+    every 0.2 s during the runs; median of the per-process peaks.
 
-    .venv/bin/python bench/fleet.py [--repeats 3] [--max-vehicles 24] [--quick]
+After every run it also prints the CPU time per simulated second of the SITL and of the
+median companion (user + system, from /proc), which says where a run's time goes.
+
+    .venv/bin/python bench/fleet.py [--repeats 3] [--max-vehicles 50] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -30,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench._common import machine_line  # noqa: E402
 from fleet.launch import FleetOutcome, run_fleet  # noqa: E402
-from fleet.setup import ClockChoice, RunPlan, prepare_run  # noqa: E402
+from fleet.setup import ClockChoice, prepare_run  # noqa: E402
 
 HOVER_MISSION = """
 [mission]
@@ -56,37 +60,57 @@ descent_speed_m_s = 2.0
 """
 
 
-def _rss_kib(pid: int) -> int | None:
+_CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def _proc_sample(pid: int) -> tuple[str, int, float] | None:
+    """(kind "sitl"/"companion"/"", VmRSS [KiB], user+system CPU [s]) of ``pid``, or None."""
     try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        status = Path(f"/proc/{pid}/status").read_text()
     except OSError:
         return None
-    return None
+    kind = "sitl" if "sitl_sim" in cmd else "companion" if "companion --config" in cmd else ""
+    fields = stat.rsplit(")", 1)[1].split()
+    cpu_s = (int(fields[11]) + int(fields[12])) / _CLK_TCK
+    rss = next((int(ln.split()[1]) for ln in status.splitlines() if ln.startswith("VmRSS:")), 0)
+    return kind, rss, cpu_s
 
 
-class RssSampler:
-    """Peak VmRSS [KiB] of every companion process of the running fleet."""
+class ProcSampler:
+    """Every 0.2 s: peak VmRSS [KiB] and last CPU time [s] of this run's SITL and companions.
+
+    CPU time is read from /proc while the process lives, so up to 0.2 s of a process's
+    last moments is missed; over runs of tens of seconds that is a few per cent at most.
+    """
 
     def __init__(self) -> None:
-        self.peaks: dict[int, int] = {}
+        self.peak_rss_kib: dict[int, int] = {}
+        self.cpu_s: dict[int, tuple[str, float]] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def _run(self) -> None:
-        import subprocess
+        me = os.getpid()
+        while not self._stop.wait(0.2):
+            for pid in _descendants(me):
+                got = _proc_sample(pid)
+                if got is None or not got[0]:
+                    continue
+                kind, rss, cpu = got
+                self.peak_rss_kib[pid] = max(self.peak_rss_kib.get(pid, 0), rss)
+                self.cpu_s[pid] = (kind, cpu)
 
-        while not self._stop.wait(0.5):
-            out = subprocess.run(["pgrep", "-f", "companion --config"],
-                                 capture_output=True, text=True).stdout  # fmt: skip
-            for tok in out.split():
-                pid = int(tok)
-                rss = _rss_kib(pid)
-                if rss is not None:
-                    self.peaks[pid] = max(self.peaks.get(pid, 0), rss)
+    def peak_rss_kib_of(self, kind: str) -> list[int]:
+        """Peak VmRSS [KiB] of each process of ``kind``."""
+        return [self.peak_rss_kib[p] for p, (k, _) in self.cpu_s.items() if k == kind]
 
-    def __enter__(self) -> RssSampler:
+    def cpu_of(self, kind: str) -> list[float]:
+        """CPU seconds of each process of ``kind``."""
+        return [c for k, c in self.cpu_s.values() if k == kind]
+
+    def __enter__(self) -> ProcSampler:
         self._thread.start()
         return self
 
@@ -95,12 +119,42 @@ class RssSampler:
         self._thread.join(timeout=2.0)
 
 
-def one_run(mission: Path, out: Path, vehicles: int | None, timeout_s: float) -> tuple[
-    RunPlan, FleetOutcome
-]:  # fmt: skip
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (children of children too), from /proc."""
+    parent: dict[int, int] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = Path(f"/proc/{d}/stat").read_text()
+            except OSError:
+                continue
+            parent[int(d)] = int(stat.rsplit(")", 1)[1].split()[1])
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        kids = [c for c, pp in parent.items() if pp == p]
+        out += kids
+        todo += kids
+    return out
+
+
+def cpu_line(tag: str, sampler: ProcSampler, sim_s: float) -> str:
+    """CPU per simulated second: the SITL's and the median companion's [ms / simulated s]."""
+    sitl = sum(sampler.cpu_of("sitl"))
+    comp = sampler.cpu_of("companion")
+    med = statistics.median(comp) if comp else 0.0
+    return (f"{tag} CPU per simulated s: SITL {1e3 * sitl / sim_s:.0f} ms, companion "
+            f"{1e3 * med / sim_s:.0f} ms each (median of {len(comp)})")  # fmt: skip
+
+
+def one_run(
+    mission: Path, out: Path, vehicles: int | None, timeout_s: float
+) -> tuple[FleetOutcome, ProcSampler]:
+    """One lockstep fleet run, with its processes sampled."""
     plan = prepare_run(mission, out, ClockChoice("lockstep"), vehicles)
-    o = run_fleet(plan, timeout_s, quiet=True)
-    return plan, o
+    with ProcSampler() as sampler:
+        o = run_fleet(plan, timeout_s, quiet=True)
+    return o, sampler
 
 
 def rtf(o: FleetOutcome) -> float:
@@ -110,44 +164,48 @@ def rtf(o: FleetOutcome) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--max-vehicles", type=int, default=24)
+    ap.add_argument("--max-vehicles", type=int, default=50)
     ap.add_argument("--quick", action="store_true", help="one repeat, fleet sizes 3, 8 only")
     args = ap.parse_args()
     print(f"machine: {machine_line()}")
-    sampler = RssSampler()
-    with tempfile.TemporaryDirectory(prefix="bench_fleet_") as tmp, sampler:
+    rss_peaks: list[int] = []
+    with tempfile.TemporaryDirectory(prefix="bench_fleet_") as tmp:
         tmpd = Path(tmp)
         repeats = 1 if args.quick else args.repeats
         factors = []
         for r in range(repeats):
-            _, o = one_run(ROOT / "configs" / "missions" / "paper_obstacles.toml",
-                           tmpd / f"paper{r}", None, 900.0)  # fmt: skip
+            o, sampler = one_run(ROOT / "configs" / "missions" / "paper_obstacles.toml",
+                                 tmpd / f"paper{r}", None, 900.0)  # fmt: skip
+            rss_peaks += sampler.peak_rss_kib_of("companion")
             ok = all(c == 0 for c in o.member_codes)
             factors.append(rtf(o))
             note = "" if ok else f" (a companion failed: {o.member_codes})"
             print(f"(a) run {r + 1}/{repeats}: {o.sim_s:.1f} s simulated in {o.wall_s:.1f} s "
                   f"wall, x{factors[-1]:.2f}{note}", flush=True)  # fmt: skip
+            print(cpu_line("(a)    ", sampler, o.sim_s or 1.0), flush=True)
         print(f"(a) paper_obstacles, 3 vehicles, lockstep: real-time factor median "
               f"x{statistics.median(factors):.2f} (target >= 25)")  # fmt: skip
         mission = tmpd / "hover.toml"
         mission.write_text(HOVER_MISSION)
-        sizes = [3, 8] if args.quick else [n for n in (3, 5, 8, 12, 16, 24, 32, 50)
+        sizes = [3, 8] if args.quick else [n for n in (3, 5, 8, 12, 16, 24, 32, 40, 50)
                                            if n <= args.max_vehicles]  # fmt: skip
         best = 0
         print("(b)  vehicles  sim_s   wall_s   x real time  exit codes ok")
         for n in sizes:
-            _, o = one_run(mission, tmpd / f"hover{n}", n, 600.0 + 30.0 * n)
+            o, sampler = one_run(mission, tmpd / f"hover{n}", n, 600.0 + 30.0 * n)
+            rss_peaks += sampler.peak_rss_kib_of("companion")
             f = rtf(o)
             ok = all(c == 0 for c in o.member_codes)
             print(f"(b)  {n:8d}  {o.sim_s or 0:5.1f}  {o.wall_s:7.1f}  {f:11.2f}  {ok}",
                   flush=True)  # fmt: skip
+            print(cpu_line("(b)   ", sampler, o.sim_s or 1.0), flush=True)
             if f >= 1.0 and ok:
                 best = n
             else:
                 break
         print(f"(b) largest fleet at >= 1.0x real time (lockstep, one companion per vehicle): "
               f"{best} vehicles (target >= 50)")  # fmt: skip
-    peaks = sorted(sampler.peaks.values())
+    peaks = sorted(rss_peaks)
     if peaks:
         med = statistics.median(peaks) / 1024
         print(f"(c) companion RSS: median of per-process peaks {med:.1f} MiB, max "
