@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Generic, TypeVar
+from typing import Generic, NamedTuple, TypeVar
 
 from companion.swarm.codes import FmShape, FmStatus, unpack_shape, unpack_status
 from companion.swarm.sample import MAV_STATE_MAX, MAX_SPACING_M, SwarmSample
@@ -35,8 +35,7 @@ class IncompleteSampleError(Exception):
     """A GLOBAL_POSITION_INT arrived without the other parts of its sample."""
 
 
-@dataclass(frozen=True)
-class AttitudePart:
+class AttitudePart(NamedTuple):
     """The ATTITUDE values a sample uses [rad, rad/s]."""
 
     roll_rad: float
@@ -98,7 +97,8 @@ class SampleAssembler:
     ) -> None:
         """ATTITUDE angles [rad] and yaw rate [rad/s] (roll/pitch rates are not used)."""
         parts = self._sender(sysid).attitude
-        if not all(math.isfinite(v) for v in (roll, pitch, yaw, yawspeed)):
+        isfinite = math.isfinite
+        if not (isfinite(roll) and isfinite(pitch) and isfinite(yaw) and isfinite(yawspeed)):
             parts.add(stamp_ms, None)
             raise ValueError("ATTITUDE has non-finite values")
         parts.add(stamp_ms, AttitudePart(roll, pitch, yaw, yawspeed))

@@ -1,29 +1,40 @@
 """MAVLink 2 frames in and out of a UDP socket: packing with signing, parsing with checks.
 
-:class:`Encoder` packs pymavlink messages from one (sysid, compid) with its own sequence
-number and, with a key, signs every frame (link_id 0; timestamp in 10 us units since
+:class:`Encoder` packs messages from one (sysid, compid) with its own sequence number
+and, with a key, signs every frame (link_id 0; timestamp in 10 us units since
 2015-01-01, pymavlink's +1 per frame, never behind the wall clock nor behind any good
-timestamp received, as the signing spec asks).
+timestamp received, as the signing spec asks): pymavlink message objects
+(:meth:`Encoder.pack`) and raw state payloads (:meth:`Encoder.pack_payload`, the same
+bytes without the objects) share that sequence and timestamp.
 
 :class:`Decoder` parses datagrams with one pymavlink parser per source address (each
 datagram on its own: a frame cut at the end of a datagram is counted, not carried over)
 and, with a key, verifies every frame with :class:`uavcore.signing.FrameVerifier`; no
 unsigned message is allowed. Nothing it is given can raise out of it.
+
+:meth:`Decoder.decode_frames` is the link's receive path. A datagram made only of whole
+MAVLink 2 packets of the state messages (:data:`companion.swarm.packets.STATE_SPECS`)
+with good CRCs, which is every publish, takes the fast path: split by the headers
+(:func:`uavcore.mavlink_frames.split_frames`), CRC-checked, verified with the same
+verifier, and unpacked with ``struct``. Anything else (garbage, a cut or bad-CRC frame,
+MAVLink 1, other messages such as commands) is decided before any signature is checked
+and goes, whole, through the pymavlink path above, so what is accepted, rejected and
+counted is the same on both paths.
 """
 
 from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.swarm.packets import STATE_SPECS, MessageSpec, build_packet, state_fields
+from uavcore.mavlink_frames import split_frames
 from uavcore.signing import (
     FrameVerifier,
     Verdict,
-    is_signed,
-    signature_timestamp,
     wall_timestamp,
 )
 
@@ -75,6 +86,28 @@ class Encoder:
         self.mav.seq = (self.mav.seq + 1) % 256
         return frame
 
+    def pack_payload(self, spec: MessageSpec, payload: bytes) -> bytes:
+        """The frame of a full-length payload of ``spec``'s message: the bytes
+        :meth:`pack` makes of the same message (advances seq, and the timestamp if signed)."""
+        mav = self.mav
+        if mav.signing.sign_outgoing:
+            ts = self.timestamp()
+            frame = build_packet(
+                spec,
+                payload,
+                mav.seq,
+                mav.srcSystem,
+                mav.srcComponent,
+                mav.signing.secret_key,
+                mav.signing.link_id,
+                ts,
+            )
+            mav.signing.timestamp = ts + 1
+        else:
+            frame = build_packet(spec, payload, mav.seq, mav.srcSystem, mav.srcComponent)
+        mav.seq = (mav.seq + 1) % 256
+        return frame
+
 
 @dataclass
 class Decoded:
@@ -88,6 +121,40 @@ class Decoded:
     """
 
     messages: list[Any] = field(default_factory=list)
+    bad: int = 0
+    rejected: list[Verdict] = field(default_factory=list)
+
+
+class Received(NamedTuple):
+    """One frame of a datagram that parsed and passed the signature check.
+
+    Attributes:
+        frame: the raw frame as received (signature included).
+        msgid, sysid, compid: from its header.
+        fields: a state message's fields in wire order
+            (:func:`companion.swarm.packets.state_fields`), or None for other messages.
+        message: the pymavlink message of other messages (None for state messages).
+    """
+
+    frame: bytes | bytearray
+    msgid: int
+    sysid: int
+    compid: int
+    fields: tuple[Any, ...] | None
+    message: Any
+
+
+@dataclass
+class DecodedFrames:
+    """What one datagram held, for the link (:meth:`Decoder.decode_frames`).
+
+    Attributes:
+        frames: frames that parsed (CRC good) and passed the signature check, in order.
+        bad: undecodable input, as :attr:`Decoded.bad`.
+        rejected: signature verdicts of the frames dropped by the check.
+    """
+
+    frames: list[Received] = field(default_factory=list)
     bad: int = 0
     rejected: list[Verdict] = field(default_factory=list)
 
@@ -149,8 +216,50 @@ class Decoder:
                 out.rejected.append(verdict)
         return out
 
-    @staticmethod
-    def timestamp_of(msg: Any) -> int | None:
-        """The signing timestamp of a received message, None if it is unsigned."""
-        frame = msg.get_msgbuf()
-        return signature_timestamp(frame) if is_signed(frame) else None
+    def decode_frames(self, data: bytes, addr: Address, now_timestamp: int) -> DecodedFrames:
+        """Parse one datagram from ``addr`` for the link (fast path, else pymavlink's);
+        ``now_timestamp`` is our signing time [10 us]."""
+        fast = self._decode_states(data, now_timestamp)
+        if fast is not None:
+            return fast
+        d = self.decode(data, addr, now_timestamp)
+        out = DecodedFrames(bad=d.bad, rejected=d.rejected)
+        for msg in d.messages:
+            msgid = msg.get_msgId()
+            spec = STATE_SPECS.get(msgid)
+            fields = None if spec is None else tuple(getattr(msg, n) for n in spec.field_names)
+            out.frames.append(
+                Received(
+                    msg.get_msgbuf(),
+                    msgid,
+                    msg.get_srcSystem(),
+                    msg.get_srcComponent(),
+                    fields,
+                    None if spec is not None else msg,
+                )
+            )
+        return out
+
+    def _decode_states(self, data: bytes, now_timestamp: int) -> DecodedFrames | None:
+        """The fast path: None (nothing checked yet) unless ``data`` is whole MAVLink 2
+        state packets with good CRCs."""
+        split = split_frames(data)
+        if split.garbage_runs or split.rest != len(data) or not split.frames:
+            return None
+        parsed = []
+        for f in split.frames:
+            fields = state_fields(f.data, f.msgid, f.incompat_flags)
+            if fields is None:
+                return None
+            parsed.append(Received(f.data, f.msgid, f.sysid, f.compid, fields, None))
+        if self.verifier.key is None:  # the verifier would say OFF to every frame
+            return DecodedFrames(parsed)
+        out = DecodedFrames()
+        check = self.verifier.check
+        for r in parsed:
+            verdict = check(r.frame, r.msgid, r.sysid, r.compid, now_timestamp)
+            if verdict.accepted:
+                out.frames.append(r)
+            else:
+                out.rejected.append(verdict)
+        return out

@@ -38,7 +38,7 @@ from typing import Any
 
 from companion.config import parse_host_port
 from companion.swarm.assembly import IncompleteSampleError, SampleAssembler
-from companion.swarm.framing import Address, Decoded, Decoder, Encoder
+from companion.swarm.framing import Address, Decoder, Encoder, Received
 from companion.swarm.messages import (  # noqa: F401 (MAV_RESULT_* re-exported for callers)
     MAV_CMD_USER_1,
     MAV_COMP_ID_ONBOARD_COMPUTER,
@@ -49,15 +49,23 @@ from companion.swarm.messages import (  # noqa: F401 (MAV_RESULT_* re-exported f
     NAME_FM_SPACING,
     NAME_FM_STATUS,
     NAME_MISSION_T,
-    heartbeat,
+    heartbeat_payload,
     reply_messages,
-    state_messages,
+    state_payloads,
+)
+from companion.swarm.packets import (
+    ATTITUDE,
+    GLOBAL_POSITION_INT,
+    HEARTBEAT,
+    NAMED_VALUE_FLOAT,
+    NAMED_VALUE_INT,
 )
 from companion.swarm.peers import PeerTable
 from companion.swarm.sample import ShapeCommand, SwarmSample, shape_params_error
 from companion.swarm.tlog import TlogFile
 from companion.swarm.wire import GlobalPositionFields
 from uavcore.geo import NedFrame
+from uavcore.signing import is_signed, signature_timestamp
 
 HEARTBEAT_PERIOD_S = 1.0
 """HEARTBEAT period [s, monotonic wall clock]."""
@@ -91,9 +99,11 @@ COUNTERS = (
 )
 """Keys of :attr:`SwarmLink.counters` (see the module doc)."""
 
-_STATE_TYPES = frozenset(
-    {"HEARTBEAT", "ATTITUDE", "NAMED_VALUE_FLOAT", "NAMED_VALUE_INT", "GLOBAL_POSITION_INT"}
-)
+_ATTITUDE_ID = ATTITUDE.msgid
+_GLOBAL_POSITION_INT_ID = GLOBAL_POSITION_INT.msgid
+_HEARTBEAT_ID = HEARTBEAT.msgid
+_NAMED_VALUE_FLOAT_ID = NAMED_VALUE_FLOAT.msgid
+_NAMED_VALUE_INT_ID = NAMED_VALUE_INT.msgid
 
 
 def resolve_address(text: str) -> Address:
@@ -105,12 +115,6 @@ def resolve_address(text: str) -> Address:
         raise ValueError(f"cannot resolve {text!r}: {exc}") from None
     ip, p = infos[0][4][:2]
     return str(ip), int(p)
-
-
-def _name(value: Any) -> str:
-    if isinstance(value, bytes | bytearray):
-        value = value.decode("ascii", "replace")
-    return str(value).rstrip("\x00")
 
 
 class SwarmLink:
@@ -262,13 +266,13 @@ class SwarmLink:
         if s.sysid not in (0, self.sysid):
             raise ValueError(f"publish: sample of sysid {s.sysid}, link is sysid {self.sysid}")
         self._require_socket()
-        messages = state_messages(s, self.frame)
+        payloads = state_payloads(s, self.frame)
         now = time.monotonic()
         if self._last_heartbeat_s is None or now - self._last_heartbeat_s >= HEARTBEAT_PERIOD_S:
             self._last_heartbeat_s = now
-            messages.insert(0, heartbeat(s))
-        frames = [self._encoder.pack(m) for m in messages]
-        self._send(frames, self._peer_list)
+            payloads.insert(0, (HEARTBEAT, heartbeat_payload(s)))
+        pack = self._encoder.pack_payload
+        self._send([pack(spec, payload) for spec, payload in payloads], self._peer_list)
 
     def answer(self, cmd: ShapeCommand, result: int, text: str = "") -> None:
         """COMMAND_ACK (MAV_CMD_USER_1, ``result`` a MAV_RESULT) to the command's sender.
@@ -322,87 +326,88 @@ class SwarmLink:
         self.poll()
 
     def _on_datagram(self, data: bytes, addr: Address, now: float) -> int:
-        d: Decoded = self._decoder.decode(data, addr, self._encoder.timestamp())
+        encoder = self._encoder
+        d = self._decoder.decode_frames(data, addr, encoder.timestamp())
         c = self.counters
         c["rx_bad"] += d.bad
         for verdict in d.rejected:
             c["rx_bad_signature"] += 1
             c[f"sig_{verdict.value}"] = c.get(f"sig_{verdict.value}", 0) + 1
+        signing = encoder.signing
+        tlog = self._tlog
         n = 0
-        for msg in d.messages:
-            if self._encoder.signing:
-                ts = Decoder.timestamp_of(msg)
-                if ts is not None:
-                    self._encoder.advance(ts)
-            if self._tlog is not None:
-                self._tlog.write(msg.get_msgbuf())
+        for r in d.frames:
+            frame = r.frame
+            if signing and is_signed(frame):
+                encoder.advance(signature_timestamp(frame))
+            if tlog is not None:
+                tlog.write(frame)
             c["rx_messages"] += 1
             try:
-                n += self._on_message(msg, addr, now)
+                if r.fields is not None:
+                    n += self._on_state(r, addr, now)
+                else:
+                    self._on_other(r.message, addr)
             except Exception:  # a field of an unexpected type: bad input, never an exit
                 c["rx_bad"] += 1
         return n
 
-    def _on_message(self, msg: Any, addr: Address, now: float) -> int:
-        kind = msg.get_type()
-        c = self.counters
-        if kind == "COMMAND_LONG":
+    def _on_other(self, msg: Any, addr: Address) -> None:
+        """A message that is not a state message: a command, or ignored."""
+        if msg.get_type() == "COMMAND_LONG":
             self._on_command(msg, addr)
-            return 0
-        if kind not in _STATE_TYPES:
-            c["rx_ignored"] += 1
-            return 0
+        else:
+            self.counters["rx_ignored"] += 1
+
+    def _on_state(self, r: Received, addr: Address, now: float) -> int:
+        """A state message (its fields in wire order, see companion.swarm.packets)."""
+        c = self.counters
         if addr not in self._peer_set:
             c["rx_unknown_sender"] += 1
             return 0
-        sysid = int(msg.get_srcSystem())
+        sysid = r.sysid
         if sysid == 0:  # not a valid sender
             c["rx_bad"] += 1
             return 0
         if sysid == self.sysid:
             c["rx_own_sysid"] += 1
             return 0
-        if msg.get_srcComponent() != self.compid:
+        if r.compid != self.compid:
             c["rx_ignored"] += 1
             return 0
+        f = r.fields
+        assert f is not None
+        msgid = r.msgid
         asm = self._assembler
         try:
-            if kind == "ATTITUDE":
-                asm.on_attitude(
-                    sysid, int(msg.time_boot_ms), msg.roll, msg.pitch, msg.yaw, msg.yawspeed
-                )
-            elif kind == "HEARTBEAT":
-                asm.on_heartbeat(sysid, int(msg.system_status))
-            elif kind == "NAMED_VALUE_FLOAT" and _name(msg.name) == NAME_MISSION_T:
-                asm.on_mission_t(sysid, int(msg.time_boot_ms), float(msg.value))
-            elif kind == "NAMED_VALUE_FLOAT" and _name(msg.name) == NAME_FM_SPACING:
-                asm.on_spacing(sysid, int(msg.time_boot_ms), float(msg.value))
-            elif kind == "NAMED_VALUE_INT" and _name(msg.name) == NAME_FM_STATUS:
-                asm.on_status(sysid, int(msg.time_boot_ms), int(msg.value))
-            elif kind == "NAMED_VALUE_INT" and _name(msg.name) == NAME_FM_SHAPE:
-                asm.on_shape(sysid, int(msg.time_boot_ms), int(msg.value))
-            elif kind == "GLOBAL_POSITION_INT":
-                return self._on_position(sysid, msg, addr, now)
-            else:
-                c["rx_ignored"] += 1
+            if msgid == _GLOBAL_POSITION_INT_ID:
+                return self._on_position(sysid, f, addr, now)
+            if msgid == _ATTITUDE_ID:  # time_boot_ms, roll, pitch, yaw, _, _, yawspeed
+                asm.on_attitude(sysid, f[0], f[1], f[2], f[3], f[6])
+            elif msgid == _HEARTBEAT_ID:  # custom_mode, type, autopilot, base_mode, status
+                asm.on_heartbeat(sysid, f[4])
+            elif msgid == _NAMED_VALUE_FLOAT_ID:  # time_boot_ms, value, name
+                if f[2] == NAME_MISSION_T:
+                    asm.on_mission_t(sysid, f[0], f[1])
+                elif f[2] == NAME_FM_SPACING:
+                    asm.on_spacing(sysid, f[0], f[1])
+                else:
+                    c["rx_ignored"] += 1
+            elif msgid == _NAMED_VALUE_INT_ID:
+                if f[2] == NAME_FM_STATUS:
+                    asm.on_status(sysid, f[0], f[1])
+                elif f[2] == NAME_FM_SHAPE:
+                    asm.on_shape(sysid, f[0], f[1])
+                else:
+                    c["rx_ignored"] += 1
         except ValueError:
             c["rx_bad"] += 1
         return 0
 
-    def _on_position(self, sysid: int, msg: Any, addr: Address, now: float) -> int:
-        fields = GlobalPositionFields(
-            time_boot_ms=int(msg.time_boot_ms),
-            lat_e7=int(msg.lat),
-            lon_e7=int(msg.lon),
-            alt_mm=int(msg.alt),
-            relative_alt_mm=int(msg.relative_alt),
-            vx_cm_s=int(msg.vx),
-            vy_cm_s=int(msg.vy),
-            vz_cm_s=int(msg.vz),
-            hdg_cdeg=int(msg.hdg),
-        )
+    def _on_position(self, sysid: int, f: tuple[Any, ...], addr: Address, now: float) -> int:
+        """GLOBAL_POSITION_INT (time_boot_ms, lat, lon, alt, relative_alt, vx, vy, vz, hdg)."""
         try:
-            sample = self._assembler.complete(sysid, fields, now)
+            sample = self._assembler.complete(sysid, GlobalPositionFields(*f), now)
         except IncompleteSampleError:
             self.counters["rx_incomplete"] += 1
             return 0

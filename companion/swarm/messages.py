@@ -1,7 +1,10 @@
 """The swarm link's MAVLink messages: ids and names, and the builders of each publish.
 
-Builds pymavlink message objects (packing and signing are :mod:`companion.swarm.framing`'s
-job); the field meanings are in :mod:`companion.swarm` and docs/swarm.md.
+A publish is built as raw payloads of :mod:`companion.swarm.packets` (no pymavlink
+objects: this runs at ``publish_hz`` for every member); replies and commands, which are
+rare, as pymavlink message objects. Packing and signing are
+:mod:`companion.swarm.framing`'s job; the field meanings are in :mod:`companion.swarm`
+and docs/swarm.md.
 """
 
 from __future__ import annotations
@@ -11,8 +14,16 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.swarm.codes import pack_shape, pack_status
+from companion.swarm.packets import (
+    ATTITUDE,
+    GLOBAL_POSITION_INT,
+    HEARTBEAT,
+    NAMED_VALUE_FLOAT,
+    NAMED_VALUE_INT,
+    MessageSpec,
+)
 from companion.swarm.sample import SwarmSample
-from companion.swarm.wire import GlobalPositionFields, encode_position
+from companion.swarm.wire import encode_position
 from uavcore.geo import NedFrame
 
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
@@ -32,51 +43,60 @@ NAME_MISSION_T = "mission_t"
 NAME_FM_SPACING = "fm_spacing"
 NAME_FM_STATUS = "fm_status"
 NAME_FM_SHAPE = "fm_shape"
+_NAME_MISSION_T = NAME_MISSION_T.encode()
+_NAME_FM_SPACING = NAME_FM_SPACING.encode()
+_NAME_FM_STATUS = NAME_FM_STATUS.encode()
+_NAME_FM_SHAPE = NAME_FM_SHAPE.encode()
 
 
-def heartbeat(s: SwarmSample) -> Any:
+def heartbeat_payload(s: SwarmSample) -> bytes:
     """HEARTBEAT of a member: custom_mode = fm_status, system_status = health."""
-    return mavlink2.MAVLink_heartbeat_message(
+    return HEARTBEAT.payload.pack(
+        pack_status(s.phase, s.slot, s.member, s.decision),
         MAV_TYPE_ONBOARD_CONTROLLER,
         MAV_AUTOPILOT_INVALID,
         MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-        pack_status(s.phase, s.slot, s.member, s.decision),
         s.health,
         MAVLINK_VERSION,
     )
 
 
-def global_position(f: GlobalPositionFields) -> Any:
-    """GLOBAL_POSITION_INT of its integer fields."""
-    return mavlink2.MAVLink_global_position_int_message(
-        f.time_boot_ms,
-        f.lat_e7,
-        f.lon_e7,
-        f.alt_mm,
-        f.relative_alt_mm,
-        f.vx_cm_s,
-        f.vy_cm_s,
-        f.vz_cm_s,
-        f.hdg_cdeg,
-    )
-
-
-def state_messages(s: SwarmSample, frame: NedFrame) -> list[Any]:
-    """The six messages of one publish, in wire order (GLOBAL_POSITION_INT last)."""
+def state_payloads(s: SwarmSample, frame: NedFrame) -> list[tuple[MessageSpec, bytes]]:
+    """The six messages of one publish as (message, full payload), in wire order
+    (GLOBAL_POSITION_INT last); ValueError if the position does not fit the message."""
     stamp = int(s.stamp_ms)
     status = pack_status(s.phase, s.slot, s.member, s.decision)
-    gpi = encode_position(stamp, s.pos_ned_m, s.vel_ned_m_s, s.yaw_rad, frame)
+    g = encode_position(stamp, s.pos_ned_m, s.vel_ned_m_s, s.yaw_rad, frame)
+    nvf = NAMED_VALUE_FLOAT.payload.pack
+    nvi = NAMED_VALUE_INT.payload.pack
     return [
-        mavlink2.MAVLink_attitude_message(
-            stamp, s.roll_rad, s.pitch_rad, s.yaw_rad, 0.0, 0.0, s.yaw_rate_rad_s
+        (
+            ATTITUDE,
+            ATTITUDE.payload.pack(
+                stamp, s.roll_rad, s.pitch_rad, s.yaw_rad, 0.0, 0.0, s.yaw_rate_rad_s
+            ),
         ),
-        mavlink2.MAVLink_named_value_float_message(stamp, NAME_MISSION_T.encode(), s.mission_t_s),
-        mavlink2.MAVLink_named_value_float_message(stamp, NAME_FM_SPACING.encode(), s.spacing_m),
-        mavlink2.MAVLink_named_value_int_message(stamp, NAME_FM_STATUS.encode(), status),
-        mavlink2.MAVLink_named_value_int_message(
-            stamp, NAME_FM_SHAPE.encode(), pack_shape(s.shape_code, s.shape_generation)
+        (NAMED_VALUE_FLOAT, nvf(stamp, s.mission_t_s, _NAME_MISSION_T)),
+        (NAMED_VALUE_FLOAT, nvf(stamp, s.spacing_m, _NAME_FM_SPACING)),
+        (NAMED_VALUE_INT, nvi(stamp, status, _NAME_FM_STATUS)),
+        (
+            NAMED_VALUE_INT,
+            nvi(stamp, pack_shape(s.shape_code, s.shape_generation), _NAME_FM_SHAPE),
         ),
-        global_position(gpi),
+        (
+            GLOBAL_POSITION_INT,
+            GLOBAL_POSITION_INT.payload.pack(
+                g.time_boot_ms,
+                g.lat_e7,
+                g.lon_e7,
+                g.alt_mm,
+                g.relative_alt_mm,
+                g.vx_cm_s,
+                g.vy_cm_s,
+                g.vz_cm_s,
+                g.hdg_cdeg,
+            ),
+        ),
     ]
 
 

@@ -29,13 +29,21 @@ class PeerTable:
             raise ValueError(f"history depth must be >= 1, got {depth}")
         self.depth = depth
         self._history: dict[int, list[SwarmSample]] = {}
+        self._ids: list[int] | None = None
+        """:meth:`peer_ids` until a new peer appears."""
 
     def add(self, sample: SwarmSample) -> bool:
         """Store a sample; True if it is the first of a new peer."""
         hist = self._history.get(sample.sysid)
         if hist is None:
             self._history[sample.sysid] = [sample]
+            self._ids = None
             return True
+        if sample.stamp_ms > hist[-1].stamp_ms:  # the usual case: newer than all kept
+            hist.append(sample)
+            if len(hist) > self.depth:
+                del hist[0]
+            return False
         if sample.stamp_ms + REBOOT_GAP_MS < hist[-1].stamp_ms:
             hist.clear()
         stamps = [s.stamp_ms for s in hist]
@@ -54,8 +62,10 @@ class PeerTable:
             return None
         if before_stamp_ms is None:
             return hist[-1]
-        i = bisect.bisect_left([s.stamp_ms for s in hist], before_stamp_ms)
-        return hist[i - 1] if i > 0 else None
+        for s in reversed(hist):  # sorted by stamp: the first one below is the newest
+            if s.stamp_ms < before_stamp_ms:
+                return s
+        return None
 
     def history(self, sysid: int) -> list[SwarmSample]:
         """The samples kept for ``sysid``, oldest first."""
@@ -67,5 +77,7 @@ class PeerTable:
         return None if s is None else now_wall_s - s.received_wall_s
 
     def peer_ids(self) -> list[int]:
-        """Sysids with at least one sample, sorted."""
-        return sorted(self._history)
+        """Sysids with at least one sample, sorted (a new list each call)."""
+        if self._ids is None:
+            self._ids = sorted(self._history)
+        return list(self._ids)

@@ -35,17 +35,21 @@ MAX_SPACING_M = 1000.0
 FloatArray = NDArray[np.float64]
 
 
-def _vector3(name: str, value: ArrayLike) -> FloatArray:
+def _vector3(name: str, value: ArrayLike) -> tuple[FloatArray, float, float, float]:
+    """A read-only float copy of a 3-vector and its components; ValueError if not finite."""
     v = np.array(value, dtype=float).reshape(-1)
     if v.shape != (3,):
         raise ValueError(f"{name} must have shape (3,), got {np.shape(value)}")
-    if not np.all(np.isfinite(v)):
+    x, y, z = v.tolist()
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise ValueError(f"{name} must be finite, got {v.tolist()}")
     v.setflags(write=False)
-    return v
+    return v, x, y, z
 
 
 def _in_range(name: str, value: int, lo: int, hi: int) -> None:
+    if type(value) is int and lo <= value <= hi:  # the common case first: a plain int
+        return
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or not lo <= value <= hi:
         raise ValueError(f"{name} must be an integer {lo}..{hi}, got {value!r}")
 
@@ -104,19 +108,21 @@ class SwarmSample:
     def __post_init__(self) -> None:
         _in_range("sysid", self.sysid, 0, BYTE_MAX)
         _in_range("stamp_ms", self.stamp_ms, 0, MAX_STAMP_MS)
-        pos = _vector3("pos_ned_m", self.pos_ned_m)
-        if float(np.linalg.norm(pos)) > MAX_DISTANCE_M:
+        pos, n, e, d = _vector3("pos_ned_m", self.pos_ned_m)
+        if math.hypot(n, e, d) > MAX_DISTANCE_M:
             raise ValueError(f"pos_ned_m is more than {MAX_DISTANCE_M:g} m from the origin")
-        vel = _vector3("vel_ned_m_s", self.vel_ned_m_s)
-        if float(np.max(np.abs(vel))) > MAX_SPEED_M_S:
+        vel, vn, ve, vd = _vector3("vel_ned_m_s", self.vel_ned_m_s)
+        if max(abs(vn), abs(ve), abs(vd)) > MAX_SPEED_M_S:
             raise ValueError(f"vel_ned_m_s must be within +-{MAX_SPEED_M_S:g} m/s per axis")
         object.__setattr__(self, "pos_ned_m", pos)
         object.__setattr__(self, "vel_ned_m_s", vel)
-        for name in ("roll_rad", "pitch_rad", "yaw_rad"):
-            _finite(name, getattr(self, name), MAX_ANGLE_RAD)
+        _finite("roll_rad", self.roll_rad, MAX_ANGLE_RAD)
+        _finite("pitch_rad", self.pitch_rad, MAX_ANGLE_RAD)
+        _finite("yaw_rad", self.yaw_rad, MAX_ANGLE_RAD)
         _finite("yaw_rate_rad_s", self.yaw_rate_rad_s, MAX_RATE_RAD_S)
-        for name in ("member", "slot", "phase"):
-            _in_range(name, getattr(self, name), 0, BYTE_MAX)
+        _in_range("member", self.member, 0, BYTE_MAX)
+        _in_range("slot", self.slot, 0, BYTE_MAX)
+        _in_range("phase", self.phase, 0, BYTE_MAX)
         _in_range("decision", self.decision, 0, DECISION_MAX)
         _in_range("shape_code", self.shape_code, 0, len(SHAPES) - 1)
         _in_range("shape_generation", self.shape_generation, 0, GENERATION_MAX)

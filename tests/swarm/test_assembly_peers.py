@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import random
 
 import numpy as np
 import pytest
@@ -85,6 +86,40 @@ def test_history_latest_before_and_depth() -> None:
     assert t.latest(2, before_stamp_ms=500) is dup and len(t.history(2)) == 4
     t.add(make_sample(3, 10))
     assert t.peer_ids() == [2, 3]
+    ids = t.peer_ids()
+    ids.append(9)  # the caller's copy
+    assert t.peer_ids() == [2, 3]
+
+
+def test_history_matches_a_plain_model() -> None:
+    """Random arrivals (in order, late, repeated, restarts) against a sorted-dict model."""
+    rng = random.Random(6)
+    depth = 5
+    t = PeerTable(depth=depth)
+    model: dict[int, int] = {}  # stamp -> arrival number
+    newest = None
+    for k in range(3000):
+        r = rng.random()
+        if newest is None or r < 0.6:
+            stamp = (newest or 0) + rng.randrange(1, 300)
+        elif r < 0.9:
+            stamp = max(0, newest - rng.randrange(0, 1200))  # late or repeated
+        else:
+            stamp = max(0, newest - REBOOT_GAP_MS - rng.randrange(1, 5000))  # a restart
+        if newest is not None and stamp + REBOOT_GAP_MS < newest:
+            model.clear()
+        model[stamp] = k
+        for old in sorted(model)[:-depth]:
+            del model[old]
+        newest = max(model)
+        t.add(make_sample(2, stamp, received_wall_s=float(k)))
+        got = [(s.stamp_ms, s.received_wall_s) for s in t.history(2)]
+        assert got == [(st, float(model[st])) for st in sorted(model)]
+        before = rng.randrange(0, newest + 2)
+        below = [st for st in sorted(model) if st < before]
+        want = below[-1] if below else None
+        latest = t.latest(2, before_stamp_ms=before)
+        assert (latest.stamp_ms if latest is not None else None) == want
 
 
 def test_history_restart_clears() -> None:

@@ -95,6 +95,28 @@ def test_sample_checks() -> None:
     assert make_sample(sysid=0).sysid == 0  # our own, before publish
 
 
+def test_sample_checks_of_types_and_the_other_fields() -> None:
+    for kw in (
+        {"slot": True},  # a bool is not an integer code
+        {"member": 1.0},
+        {"phase": 256},
+        {"shape_generation": -1},
+        {"vel_ned_m_s": np.array([0.0, 0.0, -math.inf])},
+        {"pos_ned_m": np.array([0.0, 99_999.0, 1000.0])},  # beyond 100 km in 3-D
+        {"pitch_rad": 7.0},
+        {"yaw_rad": math.nan},
+        {"yaw_rate_rad_s": 101.0},
+        {"spacing_m": -1.0},
+        {"spacing_m": math.inf},
+        {"received_wall_s": math.nan},
+    ):
+        with pytest.raises(ValueError):
+            make_sample(**kw)
+    s = make_sample(slot=np.int64(3), phase=PhaseCode.MISSION, pos_ned_m=[[1.0], [2.0], [3.0]])
+    assert s.slot == 3 and s.phase == 7 and s.pos_ned_m.shape == (3,)
+    assert s.pos_ned_m.dtype == np.float64 and not s.vel_ned_m_s.flags.writeable
+
+
 @pytest.mark.parametrize(
     "pos",
     [
