@@ -6,7 +6,8 @@ Prints:
 - speed-up clock, ``--speedup 1000`` asked: the achieved real-time factor (from the
   SITL's own end line: simulated s / wall s of its loop, start-up excluded) for 1, 3
   and 10 vehicles on the ground, disarmed, default streams, one receiver thread
-  counting the API-link datagrams (1 datagram = 1 message, not parsed);
+  counting the API-link messages (the SITL packs each frame's messages into one
+  datagram: the receiver walks the frames by their length bytes, no parsing);
 - lockstep clock: the real-time factor for 1, 3 and 10 vehicles flown by
   ``tests/sitl/lockstep_client.py`` (ONE client thread for all vehicles, one socket
   per vehicle, pymavlink parsing every message, a fixed arm / OFFBOARD / thrust and
@@ -62,8 +63,22 @@ def _start(offset: int, n: int, *args: str, quiet: bool = True) -> subprocess.Po
     )
 
 
+def frames_in(data: bytes) -> int:
+    """How many MAVLink frames one datagram holds (walked by their length bytes)."""
+    count = i = 0
+    while i + 3 <= len(data):
+        if data[i] == 0xFD:  # MAVLink 2: 10-byte header, CRC, 13-byte signature if flagged
+            i += 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        elif data[i] == 0xFE:  # MAVLink 1: 6-byte header, CRC
+            i += 8 + data[i + 1]
+        else:
+            break
+        count += 1
+    return count
+
+
 def bench_speedup(n: int) -> tuple[float, float]:
-    """(achieved real-time factor, datagrams per wall second received) at --speedup 1000."""
+    """(achieved real-time factor, messages per wall second received) at --speedup 1000."""
     offset = free_port_offset(n)
     socks = []
     for i in range(n):
@@ -81,10 +96,10 @@ def bench_speedup(n: int) -> tuple[float, float]:
             for s in ready:
                 while True:
                     try:
-                        s.recv(65535)
+                        data = s.recv(65535)
                     except (BlockingIOError, ConnectionRefusedError):
                         break
-                    count[0] += 1
+                    count[0] += frames_in(data)
 
     th = threading.Thread(target=receive, daemon=True)
     th.start()
@@ -207,7 +222,7 @@ def main() -> int:
     for n in VEHICLES:
         rtf, rate = bench_speedup(n)
         print(f" speedup    {n:>8}  {SPEEDUP_SIM_S[n]:>5.0f}  {rtf:>16.1f}  {rate:>15,.0f}  "
-              "1 thread counting datagrams (x1000 asked, on the ground)")  # fmt: skip
+              "1 thread counting messages (x1000 asked, on the ground)")  # fmt: skip
     for n in VEHICLES:
         rtf, rate = bench_lockstep(n)
         print(f" lockstep   {n:>8}  {LOCKSTEP_SIM_S:>5.0f}  {rtf:>16.1f}  {rate:>15,.0f}  "

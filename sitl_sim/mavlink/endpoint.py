@@ -6,7 +6,16 @@ The server loop owns the world and the clock; it calls, with simulated time:
   (signing, target), dispatch (``handlers``), reply within the same call;
 - ``publish(now_s, snap)``: send the telemetry streams that are due (``streams``),
   encoded from a ``TelemetrySnapshot`` and the firmware (``telemetry``);
-- ``send_statustext(severity, text, now_s)``; ``close()``.
+- ``send_statustext(severity, text, now_s)``; ``flush()``; ``close()``.
+
+Datagrams: as PX4's mavlink module on UDP, each link queues its outgoing frames and
+sends them together, several frames per datagram, at the end of every ``poll`` and
+``publish`` (or ``flush``, ``close``): so the telemetry due at a frame, with the
+STATUSTEXTs and PARAM_VALUEs of that frame, goes out in order in one datagram,
+split only where one would exceed ``MAX_DATAGRAM_BYTES``. The tlog still has one
+record per frame, written when the frame is queued. Frames are encoded by
+``framing.FrameEncoder`` (the bytes of pymavlink's ``msg.pack``), or by pymavlink
+itself while signing is on.
 
 Links (checklist 1.6, 9.1): vehicle i's API link binds ``api_local_base + i``
 (14580 + i) and sends to ``api_remote_base + i`` (14540 + i); its GCS link binds
@@ -30,6 +39,7 @@ import logging
 import socket
 from collections import Counter as _Counter
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
@@ -38,6 +48,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl_sim.firmware.api import Firmware, Persona, Severity
 from sitl_sim.mavlink.counters import Count
+from sitl_sim.mavlink.framing import FrameEncoder
 from sitl_sim.mavlink.handlers import ClientInfo, MessageHandlers
 from sitl_sim.mavlink.signing import SigningConfig, SigningState
 from sitl_sim.mavlink.streams import (
@@ -53,6 +64,8 @@ from uavcore.geo import GeoPoint
 
 log = logging.getLogger(__name__)
 
+MAX_DATAGRAM_BYTES = 1400
+"""Outgoing frames are packed into datagrams of at most this size (one larger frame alone)."""
 MAX_DATAGRAMS_PER_POLL = 2000
 """Per link and poll call: bounds the time one poll can take under a flood."""
 PARAM_BURST = 50
@@ -150,7 +163,7 @@ def check_fleet_ports(n_vehicles: int, plan: PortPlan) -> None:
 
 
 class Link:
-    """One UDP socket with its encoder, parser, peer, stream schedule and param queue."""
+    """One UDP socket with its encoders, parser, peer, stream schedule and queues."""
 
     def __init__(
         self,
@@ -167,10 +180,17 @@ class Link:
         self.default_peer = default_peer
         self.peer = default_peer
         self.encoder = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=MAV_COMP_ID_AUTOPILOT1)
+        """pymavlink's: holds the sequence number and the signing state; signs frames"""
+        self.framer = FrameEncoder(sysid, MAV_COMP_ID_AUTOPILOT1)
+        """encodes the unsigned frames"""
         self.parser = mavlink2.MAVLink(None)
         self.parser.robust_parsing = True
         self.streams = StreamSchedule(rates_hz)
         self.param_queue: deque[int] = deque()
+        self.tx_frames: list[bytes] = []
+        """frames queued for the next datagram"""
+        self.tx_bytes = 0
+        """their total size [bytes]"""
         self.rx_messages = 0
         self.tx_messages = 0
 
@@ -335,22 +355,34 @@ class VehicleEndpoint:
         for link in self.links:
             handled += self._poll_link(link, now_s)
         # Queued PARAM_VALUEs go out in publish(), once per frame: how often poll() is
-        # called depends on wall timing (lockstep waits), so flushing here would make the
-        # outgoing stream, and the tlog, depend on it.
+        # called depends on wall timing (lockstep waits), so draining them here would
+        # make the outgoing stream, and the tlog, depend on it. Replies go out now.
+        self.flush()
         return handled
 
-    def publish(self, now_s: float, snap: TelemetrySnapshot) -> int:
-        """Send the streams due at ``now_s`` [s] on each link; returns messages sent."""
+    def publish(
+        self, now_s: float, snap: TelemetrySnapshot | Callable[[], TelemetrySnapshot]
+    ) -> int:
+        """Send the streams due at ``now_s`` [s] on each link; returns messages sent.
+
+        ``snap`` is the vehicle's snapshot at ``now_s``, or a zero-argument callable
+        returning it: called at most once, when some stream is due on some link (most
+        frames have nothing due, and a snapshot costs the server a few copies) or, if
+        nothing was due, when a request (REQUEST_MESSAGE) handled before the next
+        ``publish`` needs it; so it must give the state as of ``now_s`` until then.
+        """
         if self._closed:
             return 0
-        enc = self.telemetry
-        enc.begin(now_s, snap)
+        dues = [link.streams.due(now_s) for link in self.links]
         sent = 0
-        for link in self.links:
-            due = link.streams.due(now_s)
+        if any(dues):
+            self.telemetry.begin(now_s, snap() if callable(snap) else snap)
+        else:
+            self.telemetry.hold(snap)
+        for link, due in zip(self.links, dues, strict=True):
             for msgid in due:
                 try:
-                    msg = enc.build(msgid)
+                    msg = self.telemetry.build(msgid)
                 except Exception:
                     log.exception("building message %d failed", msgid)
                     self.count(Count.HANDLER_ERROR)
@@ -359,10 +391,11 @@ class VehicleEndpoint:
                     self.send(link, msg, now_s)
                     sent += 1
             sent += self._drain_params(link, now_s)
+        self.flush()
         return sent
 
     def send_statustext(self, severity: Severity | int, text: str, now_s: float) -> None:
-        """STATUSTEXT on every link; text longer than 50 bytes is sent in chunks (id, seq)."""
+        """Queue a STATUSTEXT on every link (see ``send``); over 50 bytes: chunks (id, seq)."""
         raw = text.encode("utf-8", errors="replace")
         chunks = [raw[i : i + STATUSTEXT_LEN] for i in range(0, max(len(raw), 1), STATUSTEXT_LEN)]
         if len(chunks) > 1 and len(chunks[-1]) == STATUSTEXT_LEN:
@@ -375,29 +408,38 @@ class VehicleEndpoint:
                 self.send(link, msg, now_s)
 
     def send(self, link: Link, msg: mavlink2.MAVLink_message, now_s: float) -> None:
-        """Encode (and sign) ``msg`` for ``link``, send it to the link's peer, log it."""
+        """Encode (and sign) ``msg`` for ``link``, log it, queue it for the link's peer.
+
+        The queue goes out at the end of the current ``poll`` or ``publish``, or at the
+        next one, ``flush`` or ``close`` when called outside them.
+        """
         enc = link.encoder
         try:
-            frame = msg.pack(enc)
+            signed = enc.signing.sign_outgoing
+            frame = msg.pack(enc) if signed else link.framer.frame(msg, enc.seq)
         except Exception:
             log.exception("cannot pack %s", msg.get_type())
             self.count(Count.HANDLER_ERROR)
             return
         enc.seq = (enc.seq + 1) % 256
-        try:
-            link.sock.sendto(frame, link.peer)
-        except OSError:
-            self.count(Count.SEND_ERROR)
-        else:
-            link.tx_messages += 1
-            self._counters[Count.TX_MESSAGES] += 1
         if self.tlog is not None:
             self.tlog.write(now_s, frame)
+        if link.tx_bytes + len(frame) > MAX_DATAGRAM_BYTES:
+            self._flush_link(link)
+        link.tx_frames.append(frame)
+        link.tx_bytes += len(frame)
+
+    def flush(self) -> None:
+        """Send every link's queued frames now (one datagram per link, or a few)."""
+        for link in self.links:
+            if link.tx_frames:
+                self._flush_link(link)
 
     def close(self) -> None:
         """Close both sockets and the tlog (idempotent)."""
         if self._closed:
             return
+        self.flush()
         self._closed = True
         for link in self.links:
             link.sock.close()
@@ -409,6 +451,22 @@ class VehicleEndpoint:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    def _flush_link(self, link: Link) -> None:
+        frames = link.tx_frames
+        if not frames:
+            return
+        n = len(frames)
+        data = frames[0] if n == 1 else b"".join(frames)
+        frames.clear()
+        link.tx_bytes = 0
+        try:
+            link.sock.sendto(data, link.peer)
+        except OSError:
+            self._counters[Count.SEND_ERROR] += n
+        else:
+            link.tx_messages += n
+            self._counters[Count.TX_MESSAGES] += n
 
     # --- receive path -------------------------------------------------------------------
 
@@ -440,7 +498,9 @@ class VehicleEndpoint:
         handled = 0
         for msg in msgs:
             if self._accept(link, msg):
-                link.peer = addr
+                if addr != link.peer:
+                    self._flush_link(link)  # what was queued goes to whom it was for
+                    link.peer = addr
                 link.rx_messages += 1
                 self._counters[Count.RX_MESSAGES] += 1
                 if self.tlog is not None:

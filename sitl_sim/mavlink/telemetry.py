@@ -238,6 +238,7 @@ class TelemetryEncoder:
         self._frame = _Frame(0.0, TelemetrySnapshot.at_rest(), self._ned_frame)
         self._cache: dict[int, mavlink2.MAVLink_message | None] = {}
         self.last_snapshot = self._frame.snap
+        self._held: Callable[[], TelemetrySnapshot] | None = None
         self._builders: dict[int, Builder] = {
             mavlink2.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             mavlink2.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
@@ -263,11 +264,30 @@ class TelemetryEncoder:
         return msgid in self._builders
 
     def begin(self, now_s: float, snap: TelemetrySnapshot | None = None) -> None:
-        """Start a publish call at ``now_s`` [s]; ``snap`` None reuses the last snapshot."""
+        """Start a publish call at ``now_s`` [s]; ``snap`` None reuses the latest snapshot.
+
+        The latest snapshot is the last one given here or to ``hold`` (a held source
+        is called now, once).
+        """
+        if snap is None and self._held is not None:
+            snap = self._held()
         if snap is not None:
             self.last_snapshot = snap
+            self._held = None
         self._frame = _Frame(now_s, self.last_snapshot, self._ned_frame)
         self._cache.clear()
+
+    def hold(self, snap: TelemetrySnapshot | Callable[[], TelemetrySnapshot]) -> None:
+        """Make ``snap`` the latest snapshot without building anything (nothing was due).
+
+        A callable is not called here: only if a request (``begin(now_s)``) needs it
+        before the next ``begin`` or ``hold``, so it must stay valid until then.
+        """
+        if callable(snap):
+            self._held = snap
+        else:
+            self.last_snapshot = snap
+            self._held = None
 
     def build(self, msgid: int) -> mavlink2.MAVLink_message | None:
         """The message ``msgid`` for the current frame, or None (unknown, or nothing to say)."""

@@ -13,11 +13,12 @@ It follows the contract in ``sitl_sim/clock.py``:
   then one SET_ATTITUDE_TARGET stamped ``T`` (the newest telemetry time).
 
 Determinism: datagrams are read one at a time and the answer goes out as soon as
-the first message stamped ``T`` is read, so the telemetry a script sees for tick
-``T`` (``Tick.latest``: every message up to and including that one) is the same in
-every run: the SITL sends it in a fixed order, one frame per datagram, on one
-socket. The client sends no HEARTBEAT (it would be wall-timed) and reads no clock
-except for its bounded waits.
+the datagram holding the first message stamped ``T`` is read, so the telemetry a
+script sees for tick ``T`` (``Tick.latest``: every message up to the end of that
+datagram) is the same in every run: the SITL sends it in a fixed order on one
+socket, each frame's telemetry (with that frame's STATUSTEXTs and PARAM_VALUEs) in
+one datagram, split only above 1400 bytes. The client sends no HEARTBEAT (it would
+be wall-timed) and reads no clock except for its bounded waits.
 
     links = [VehicleLink(sim.api_port(i), sim.api_port(i) + 40, sysid=i + 1) for i in ...]
     client = LockstepClient(links, script, period_ms=20)

@@ -174,6 +174,7 @@ def test_set_attitude_target_passes_nan_and_records_lockstep(h: Harness) -> None
 def test_statustext_chunked(h: Harness) -> None:
     text = "x" * 120
     h.ep.send_statustext(4, text, h.now_s)
+    h.ep.flush()  # queued until then (or the next poll / publish)
     got = [m for m in h.drain() if m.get_type() == "STATUSTEXT"]
     assert [m.chunk_seq for m in got] == [0, 1, 2]
     assert len({m.id for m in got}) == 1 and got[0].id != 0
