@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import random
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -10,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from uavcore.mavlink_frames import IFLAG_SIGNED, Frame, split_frames
+from uavcore.mavlink_frames import IFLAG_SIGNED, Frame, split_frames, x25_crc
 
 KEY = bytes(range(32))
 
@@ -176,3 +177,10 @@ def test_same_split_as_pymavlink(parts: list[bytes]) -> None:
     assert [f.data for f in split.frames] == packets
     assert split.garbage_runs == runs
     assert len(data) - split.rest == left
+
+
+def test_x25_crc_is_pymavlinks() -> None:
+    rng = random.Random(1)
+    for n in [0, 1, 2, 255, *(rng.randrange(300) for _ in range(300))]:
+        data = rng.randbytes(n)
+        assert x25_crc(data) == mav2.x25crc(data).crc

@@ -27,6 +27,7 @@ Header layouts (bytes):
 
 from __future__ import annotations
 
+import binascii
 import struct
 from typing import NamedTuple
 
@@ -47,6 +48,20 @@ _OVERHEAD_V1 = HEADER_LEN_V1 + CRC_LEN
 _OVERHEAD_V2 = HEADER_LEN_V2 + CRC_LEN
 _MIN_HEADER = 3
 """Bytes needed to know a packet's length: magic, len, incompat flags (as pymavlink)."""
+
+
+_REVERSED_BITS = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+
+
+def x25_crc(data: bytes | bytearray | memoryview) -> int:
+    """CRC-16/MCRF4XX (MAVLink's X.25 CRC, seed 0xFFFF) of ``data``.
+
+    The bit-reflected form of ``binascii.crc_hqx``'s CRC-CCITT: ``crc_hqx`` over the
+    bit-reversed bytes, reversed back, so it runs in C. A frame's CRC covers everything
+    after the magic byte plus the message's CRC_EXTRA byte.
+    """
+    c = binascii.crc_hqx(bytes(data).translate(_REVERSED_BITS), 0xFFFF)
+    return _REVERSED_BITS[c & 0xFF] << 8 | _REVERSED_BITS[c >> 8]
 
 
 class Frame(NamedTuple):

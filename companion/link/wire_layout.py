@@ -16,8 +16,6 @@ import struct
 from dataclasses import dataclass
 from typing import Any
 
-from pymavlink.dialects.v20.ardupilotmega import x25crc
-
 from uavcore.mavlink_frames import (
     CRC_LEN,
     HEADER_LEN_V1,
@@ -25,6 +23,7 @@ from uavcore.mavlink_frames import (
     IFLAG_SIGNED,
     MAGIC_V1,
     SIGNATURE_LEN,
+    x25_crc,
 )
 
 _FIELD = re.compile(r"(\d*)([a-zA-Z])")
@@ -88,7 +87,7 @@ def crc_ok(frame: bytes, crc_extra: int) -> bool:
     plus ``crc_extra`` matches its CRC field (as pymavlink's ``MAVLink.decode``)."""
     end = crc_end(frame)
     received: int = _U16.unpack_from(frame, end)[0]
-    return bool(x25crc(frame[1:end] + bytes((crc_extra,))).crc == received)
+    return x25_crc(frame[1:end] + bytes((crc_extra,))) == received
 
 
 def read_uint32(frame: bytes, offset: int) -> int:

@@ -15,17 +15,17 @@ by type size), their CRC_EXTRA, and:
   length, as pymavlink does). ``char`` arrays come back as pymavlink gives them: up to
   the first NUL, decoded as ASCII with replacement characters.
 
-The CRC is CRC-16/MCRF4XX (X.25): the bit-reflected form of ``binascii.crc_hqx``'s
-CRC-CCITT, computed as ``crc_hqx`` over the bit-reversed bytes (``bytes.translate``)
-and reversed back, so it runs in C. Packets are checked against pymavlink in the tests.
+The CRC is :func:`uavcore.mavlink_frames.x25_crc` (CRC-16/MCRF4XX, in C through
+``binascii``). Packets are checked against pymavlink in the tests.
 """
 
 from __future__ import annotations
 
-import binascii
 import hashlib
 import struct
 from typing import Any, NamedTuple
+
+from uavcore.mavlink_frames import x25_crc
 
 MAGIC_V2 = 0xFD
 HEADER_LEN = 10
@@ -38,7 +38,6 @@ _HEADER = struct.Struct("<7BHB")
 _CRC = struct.Struct("<H")
 _SIGNING_TRAILER = struct.Struct("<BQ")
 """link_id then the timestamp; only its first 7 bytes go out (a 48-bit timestamp)."""
-_REVERSED_BITS = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 
 
 class MessageSpec(NamedTuple):
@@ -95,12 +94,6 @@ NAME_FIELD = 2
 """Index of ``name`` in the NAMED_VALUE_* fields."""
 _NAMED_IDS = frozenset({NAMED_VALUE_FLOAT.msgid, NAMED_VALUE_INT.msgid})
 _CRC_EXTRA = {s.msgid: bytes((s.crc_extra,)) for s in STATE_SPECS.values()}
-
-
-def x25_crc(data: bytes) -> int:
-    """CRC-16/MCRF4XX (MAVLink's X.25 CRC, seed 0xFFFF) of ``data``."""
-    c = binascii.crc_hqx(data.translate(_REVERSED_BITS), 0xFFFF)
-    return _REVERSED_BITS[c & 0xFF] << 8 | _REVERSED_BITS[c >> 8]
 
 
 def build_packet(

@@ -23,6 +23,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from uavcore.mavlink_frames import x25_crc
+
 MAGIC_V2 = b"\xfd"
 _HEADER_AFTER_MAGIC = struct.Struct("<BBBBBBHB")
 """length, incompat flags, compat flags, seq, sysid, compid, msgid bits 0-15, bits 16-23"""
@@ -112,5 +114,5 @@ class FrameEncoder:
             )
             + payload
         )
-        crc = mavlink2.x25crc(core + lay.crc_extra).crc
+        crc = x25_crc(core + lay.crc_extra)
         return MAGIC_V2 + core + _CRC.pack(crc)

@@ -25,7 +25,6 @@ from companion.swarm.packets import (
     STATE_SPECS,
     build_packet,
     state_fields,
-    x25_crc,
 )
 from companion.swarm.sample import SwarmSample
 from companion.swarm.wire import encode_position
@@ -104,13 +103,6 @@ def test_layouts_are_pymavlinks() -> None:
         assert (spec.msgid, spec.name, spec.crc_extra) == (cls.id, cls.msgname, cls.crc_extra)
         assert spec.payload.format == cls.unpacker.format
         assert list(spec.field_names) == cls.ordered_fieldnames
-
-
-def test_crc_is_pymavlinks() -> None:
-    rng = random.Random(1)
-    for n in [0, 1, 2, 255, *(rng.randrange(300) for _ in range(300))]:
-        data = rng.randbytes(n)
-        assert x25_crc(data) == mavlink2.x25crc(data).crc
 
 
 @pytest.mark.parametrize("key", [None, KEY], ids=["unsigned", "signed"])
