@@ -3,13 +3,16 @@
 Prints (issue 7, item 5):
 
 (a) the paper obstacle mission (configs/missions/paper_obstacles.toml), three vehicles,
-    lockstep: real-time factor = simulated s / wall s of the whole run (take-off to
-    landing, SITL + 3 companions + swarm links), median of ``--repeats`` runs;
+    lockstep: real-time factor = simulated s / wall s, median of ``--repeats`` runs, both
+    of the whole run (launch to the last exit: process start-up, take-off to landing, SITL
+    + 3 companions + swarm links) and in flight (the SITL's own loop factor: from the
+    world's start, once every companion has sent its first setpoint, to its stop);
 (b) the largest fleet that holds at least 1.0x real time: a hover mission (diamond shape,
     15 m spacing, 20 s hover) for N = 3, 5, 8, 12, ... vehicles in lockstep, one companion
-    process per vehicle with the SITL's full default telemetry; the last N with a
-    real-time factor >= 1 (lockstep runs as fast as the processes allow, so >= 1 means
-    the fleet can keep up with the wall clock);
+    process per vehicle with the SITL's full default telemetry; the last N whose in-flight
+    factor is >= 1 (lockstep runs as fast as the processes allow, so >= 1 means the
+    fleet can keep up with the wall clock once flying; start-up of N processes, ~0.5 s
+    of CPU each, is printed in the whole-run column);
 (c) memory per companion process: resident set size (VmRSS) of every companion, sampled
     every 0.2 s during the runs; median of the per-process peaks.
 
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import statistics
 import sys
 import tempfile
@@ -158,7 +162,21 @@ def one_run(
 
 
 def rtf(o: FleetOutcome) -> float:
+    """Whole run: simulated s / wall s from launch to the last process's exit."""
     return (o.sim_s or 0.0) / o.wall_s if o.wall_s > 0 else 0.0
+
+
+_SITL_END = re.compile(r"simulated in ([0-9.]+) s wall \(x([0-9.]+)\)")
+
+
+def flight_rtf(run_dir: Path) -> float:
+    """In flight: the SITL's own factor over its loop (from the world's start, when every
+    companion has sent its first setpoint, to its stop; process start-up excluded)."""
+    try:
+        found = _SITL_END.findall((run_dir / "sitl.out").read_text(errors="replace"))
+    except OSError:
+        return 0.0
+    return float(found[-1][1]) if found else 0.0
 
 
 def main() -> int:
@@ -172,7 +190,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench_fleet_") as tmp:
         tmpd = Path(tmp)
         repeats = 1 if args.quick else args.repeats
-        factors = []
+        factors: list[float] = []
+        flights: list[float] = []
         for r in range(repeats):
             o, sampler = one_run(ROOT / "configs" / "missions" / "paper_obstacles.toml",
                                  tmpd / f"paper{r}", None, 900.0)  # fmt: skip
@@ -180,31 +199,35 @@ def main() -> int:
             ok = all(c == 0 for c in o.member_codes)
             factors.append(rtf(o))
             note = "" if ok else f" (a companion failed: {o.member_codes})"
+            flight = flight_rtf(tmpd / f"paper{r}")
+            flights.append(flight)
             print(f"(a) run {r + 1}/{repeats}: {o.sim_s:.1f} s simulated in {o.wall_s:.1f} s "
-                  f"wall, x{factors[-1]:.2f}{note}", flush=True)  # fmt: skip
+                  f"wall, x{factors[-1]:.2f} (in flight x{flight:.2f}){note}",
+                  flush=True)  # fmt: skip
             print(cpu_line("(a)    ", sampler, o.sim_s or 1.0), flush=True)
         print(f"(a) paper_obstacles, 3 vehicles, lockstep: real-time factor median "
-              f"x{statistics.median(factors):.2f} (target >= 25)")  # fmt: skip
+              f"x{statistics.median(factors):.2f} whole run, x{statistics.median(flights):.2f} "
+              f"in flight (target >= 25)")  # fmt: skip
         mission = tmpd / "hover.toml"
         mission.write_text(HOVER_MISSION)
         sizes = [3, 8] if args.quick else [n for n in (3, 5, 8, 12, 16, 24, 32, 40, 50)
                                            if n <= args.max_vehicles]  # fmt: skip
         best = 0
-        print("(b)  vehicles  sim_s   wall_s   x real time  exit codes ok")
+        print("(b)  vehicles  sim_s   wall_s   x whole run  x in flight  exit codes ok")
         for n in sizes:
             o, sampler = one_run(mission, tmpd / f"hover{n}", n, 600.0 + 30.0 * n)
             rss_peaks += sampler.peak_rss_kib_of("companion")
-            f = rtf(o)
+            f = flight_rtf(tmpd / f"hover{n}")
             ok = all(c == 0 for c in o.member_codes)
-            print(f"(b)  {n:8d}  {o.sim_s or 0:5.1f}  {o.wall_s:7.1f}  {f:11.2f}  {ok}",
-                  flush=True)  # fmt: skip
+            print(f"(b)  {n:8d}  {o.sim_s or 0:5.1f}  {o.wall_s:7.1f}  {rtf(o):11.2f}  "
+                  f"{f:11.2f}  {ok}", flush=True)  # fmt: skip
             print(cpu_line("(b)   ", sampler, o.sim_s or 1.0), flush=True)
             if f >= 1.0 and ok:
                 best = n
             else:
                 break
-        print(f"(b) largest fleet at >= 1.0x real time (lockstep, one companion per vehicle): "
-              f"{best} vehicles (target >= 50)")  # fmt: skip
+        print(f"(b) largest fleet at >= 1.0x real time in flight (lockstep, one companion per "
+              f"vehicle): {best} vehicles (target >= 50)")  # fmt: skip
     peaks = sorted(rss_peaks)
     if peaks:
         med = statistics.median(peaks) / 1024
