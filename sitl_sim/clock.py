@@ -25,6 +25,11 @@ Lockstep contract (for our companions; external tools should use realtime or spe
   participant's newest stamp is ``>= T``. So all messages a client sends for
   tick ``T`` are handled before the world moves, in the order sent: the same
   run twice gives the same logs.
+- The SITL reads its sockets only there, between ticks, never while it computes
+  a tick's frames (the participants are waiting for that tick's telemetry then).
+  Anything that does arrive during a tick (from a non-participant, say) is
+  handled at the tick's end, stamped with the tick time ``T + period_s``, in the
+  order received. Realtime and speedup read the sockets every frame.
 - Participants: every vehicle by default. The world does not start until
   each participant has sent its first setpoint (a companion streams idle
   setpoints from connection on, as PX4's offboard mode requires anyway).

@@ -3,9 +3,11 @@
 One frame of the loop is one attitude-loop period (default 4 ms, 250 Hz),
 read top to bottom like ArduPilot's ``SIM_Multicopter::update``:
 
-1. every endpoint reads its sockets (commands, set-points, params) into its firmware;
+1. every endpoint reads its sockets (commands, set-points, params) into its firmware
+   (realtime, speedup; lockstep reads them between ticks, see ``_wait_for_answers``);
 2. every firmware steps its state machine and picks a set-point;
-3. every attitude stage turns the set-point into PWM (law + mixer);
+3. the attitude law and mixer of all vehicles turn the set-points into PWM (one
+   numba call, sitl_sim/firmware/fleet_attitude.py);
 4. the world integrates ``physics_per_attitude`` RK4 steps with that PWM held;
 5. contacts (vehicle-vehicle, vehicle-obstacle) are checked and reported;
 6. every endpoint publishes the telemetry that is due at the new time.
@@ -20,6 +22,7 @@ import select
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -28,8 +31,9 @@ from companion.control.gains import GainsFile
 from sitl_sim.clock import ClockConfig, Pacer
 from sitl_sim.closed_loop import LoopRates
 from sitl_sim.firmware.api import Persona, Severity, VehicleSnapshot
-from sitl_sim.firmware.attitude_stage import AttitudeStage
+from sitl_sim.firmware.battery import fleet_rotor_shaft_power_w
 from sitl_sim.firmware.commander import VehicleFirmware
+from sitl_sim.firmware.fleet_attitude import FleetAttitude
 from sitl_sim.firmware.params import ParamStore
 from sitl_sim.mavlink.endpoint import PortPlan, VehicleEndpoint, check_fleet_ports
 from sitl_sim.mavlink.telemetry import TelemetrySnapshot
@@ -133,7 +137,6 @@ class Sitl:
         self.home_offset_ned_m[:, 2] = 0.0
         self.log = RunLog(cfg.log_dir, cfg.n)
         self.firmwares: list[VehicleFirmware] = []
-        self.stages: list[AttitudeStage] = []
         self.endpoints: list[VehicleEndpoint] = []
         self._params_version: list[int] = []
         self.now_s = 0.0
@@ -152,7 +155,6 @@ class Sitl:
                     home_alt_amsl_m=home_i.alt_m,
                 )
                 self.firmwares.append(fw)
-                self.stages.append(AttitudeStage(cfg.airframes[i], fw.attitude_params()))
                 self._params_version.append(fw.params_version)
                 tlog = cfg.log_dir / f"vehicle{i}.tlog" if cfg.log_dir else None
                 self.endpoints.append(
@@ -167,9 +169,16 @@ class Sitl:
                         tlog_path=tlog,
                     )
                 )
+            self.attitude = FleetAttitude(
+                cfg.airframes, [fw.attitude_params() for fw in self.firmwares]
+            )
+            """every vehicle's attitude law and mixer, stepped in one call per frame"""
         except BaseException:
             self.close()
             raise
+        self._drag_n_m_s2 = np.array([a.rotor.drag_torque_coeff_n_m_s2 for a in cfg.airframes])
+        self._lockstep = cfg.clock.kind == "lockstep"
+        self._telemetry_of = [partial(self._telemetry, i) for i in range(cfg.n)]
         radii = np.array([1.25 * a.body.arm_length_m for a in cfg.airframes])
         self.contacts = ContactMonitor(radii, cfg.obstacles)
         self.summary = RunSummary()
@@ -184,59 +193,62 @@ class Sitl:
     # --- one frame -------------------------------------------------------------------------
 
     def _snapshot(self, i: int) -> VehicleSnapshot:
-        x = self.world.state[i]
+        x = self.world.state[i].copy()  # one private copy; the fields are views of it
         return VehicleSnapshot(
             pos_ned_m=x[L.POS] - self.home_offset_ned_m[i],
-            vel_ned_m_s=x[L.VEL].copy(),
-            q_frd_to_ned=x[L.QUAT].copy(),
-            rates_frd_rad_s=x[L.RATES].copy(),
-            on_ground=bool(x[2] >= self.world.ground_down_m - 1e-6),
+            vel_ned_m_s=x[L.VEL],
+            q_frd_to_ned=x[L.QUAT],
+            rates_frd_rad_s=x[L.RATES],
+            on_ground=float(x[2]) >= self.world.ground_down_m - 1e-6,
         )
 
     def _telemetry(self, i: int) -> TelemetrySnapshot:
-        x = self.world.state[i]
-        af = self.cfg.airframes[i]
-        pwm = self.world.pwm_us[i]
-        span = af.motor.pwm_max_us - af.motor.pwm_min_us
+        x = self.world.state[i].copy()  # one private copy; the fields are views of it
+        motor = self.cfg.airframes[i].motor
+        pwm = self.world.pwm_us[i].copy()
+        norm = (pwm - motor.pwm_min_us) / (motor.pwm_max_us - motor.pwm_min_us)
         return TelemetrySnapshot(
             time_s=self.now_s,
             pos_ned_m=x[L.POS] - self.home_offset_ned_m[i],
-            vel_ned_m_s=x[L.VEL].copy(),
-            q_frd_to_ned=x[L.QUAT].copy(),
-            rates_frd_rad_s=x[L.RATES].copy(),
-            servo_pwm_us=pwm.copy(),
-            actuator_norm=np.clip((pwm - af.motor.pwm_min_us) / span, 0.0, 1.0),
+            vel_ned_m_s=x[L.VEL],
+            q_frd_to_ned=x[L.QUAT],
+            rates_frd_rad_s=x[L.RATES],
+            servo_pwm_us=pwm,
+            actuator_norm=np.minimum(np.maximum(norm, 0.0), 1.0),  # np.clip, without its overhead
         )
 
     def frame(self) -> None:
-        """Advance the world by one attitude period (see the module doc)."""
+        """Advance the world by one attitude period (see the module doc).
+
+        In lockstep the sockets are read at tick boundaries only (``_wait_for_answers``):
+        the participants are waiting for the tick's telemetry then, and whatever else
+        arrives during a tick is handled at its end, in the order received.
+        """
         now = self.now_s
-        for ep in self.endpoints:
-            ep.poll(now)
-        pwm = np.empty((self.cfg.n, 4))
-        for i, (fw, stage) in enumerate(zip(self.firmwares, self.stages, strict=True)):
+        if not self._lockstep:
+            for ep in self.endpoints:
+                ep.poll(now)
+        state = self.world.state
+        attitude = self.attitude
+        shaft_power_w = fleet_rotor_shaft_power_w(self._drag_n_m_s2, state[:, L.ROTOR]).tolist()
+        for i, fw in enumerate(self.firmwares):
             if fw.params_version != self._params_version[i]:
-                stage.params = fw.attitude_params()
+                attitude.set_params(i, fw.attitude_params())
                 self._params_version[i] = fw.params_version
-            x = self.world.state[i]
-            fw.set_rotor_speeds(x[L.ROTOR])
+            fw.set_rotor_speeds(state[i, L.ROTOR], shaft_power_w[i])
             out = fw.step(now, self._snapshot(i), self.dt_att)
             for ev in out.events:
                 self.endpoints[i].send_statustext(ev.severity, ev.text, now)
                 self.log.event(now, i, "statustext", ev.text, severity=int(ev.severity))
-            if out.setpoint is None:
-                stage.reset()
-                pwm[i] = self.cfg.airframes[i].motor.pwm_min_us
-            else:
-                pwm[i] = stage.step(x[L.QUAT], x[L.RATES], out.setpoint, self.dt_att).mix.pwm_us
-        self.world.set_pwm(pwm)
+            attitude.set_setpoint(i, out.setpoint)
+        self.world.set_pwm(attitude.step(state, self.dt_att))
         self.world.step(self.rates.physics_per_attitude)
         self.now_s = self.world.time_s
         self.summary.frames += 1
         for c in self.contacts.update(self.world.state[:, L.POS]):
             self._report_contact(c.kind, c.a, c.b, c.distance_m)
-        for i, ep in enumerate(self.endpoints):
-            ep.publish(self.now_s, self._telemetry(i))
+        for ep, snap in zip(self.endpoints, self._telemetry_of, strict=True):
+            ep.publish(self.now_s, snap)
         if self.log.state_due(self.now_s):
             self.log.state(
                 self.now_s,
@@ -270,8 +282,14 @@ class Sitl:
         last one it had sent when it was dropped; the next tick then waits for it again.
         (Requiring it to catch up with the current tick would never happen: while it is
         out, nothing paces the world.)
+
+        This is where lockstep reads the sockets (``frame`` does not): once on entry,
+        for everybody, participants or not, then whenever data arrives until the answers
+        are in.
         """
         socks = [s for ep in self.endpoints for s in ep.sockets()]
+        for ep in self.endpoints:
+            ep.poll(self.now_s)
         while True:
             for i in list(self.dropped):
                 stamp = self.endpoints[i].last_setpoint_time_boot_ms

@@ -14,7 +14,8 @@ first vehicle's home). A world file is TOML::
 
 Contact detection is pure geometry on the vehicles' centres: each vehicle is
 a sphere of radius ``contact_radius_m`` (default 1.25 x arm length: the
-propeller tips of the shipped airframes).
+propeller tips of the shipped airframes). The distances come from one numba
+kernel per frame for all pairs (sitl_sim/physics/contact_kernel.py).
 """
 
 from __future__ import annotations
@@ -24,6 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
+from sitl_sim.physics.contact_kernel import (
+    KIND_VEHICLE,
+    contacts_kernel,
+    max_contacts,
+    pack_obstacles,
+)
 from uavcore.obstacle import Obstacle
 from uavcore.schema import build, read_toml, spec
 
@@ -65,22 +72,27 @@ class ContactMonitor:
     def __init__(self, radii_m: np.ndarray, obstacles: tuple[Obstacle, ...] = ()) -> None:
         self.radii_m = np.asarray(radii_m, dtype=float)
         self.obstacles = obstacles
+        self._boxes = pack_obstacles(obstacles)
+        size = max_contacts(len(self.radii_m), len(obstacles))
+        self._kind = np.zeros(size, dtype=np.int64)
+        self._a = np.zeros(size, dtype=np.int64)
+        self._b = np.zeros(size, dtype=np.int64)
+        self._dist_m = np.zeros(size)
         self._active: set[tuple[str, int, int]] = set()
 
     def update(self, pos_ned_m: np.ndarray) -> list[Contact]:
         """New contacts at these vehicle positions (N, 3) in the world frame."""
-        n = len(pos_ned_m)
+        pos = np.ascontiguousarray(pos_ned_m, dtype=float)
+        if pos.shape != (len(self.radii_m), 3):
+            raise ValueError(f"pos_ned_m: shape {pos.shape}, expected ({len(self.radii_m)}, 3)")
+        count = contacts_kernel(pos, self.radii_m, self._boxes, self._kind, self._a, self._b,
+                                self._dist_m)  # fmt: skip
+        if count == 0 and not self._active:
+            return []
         now: dict[tuple[str, int, int], float] = {}
-        if n > 1:
-            d = np.linalg.norm(pos_ned_m[:, None, :] - pos_ned_m[None, :, :], axis=-1)
-            reach = self.radii_m[:, None] + self.radii_m[None, :]
-            ii, jj = np.nonzero(np.triu(d < reach, k=1))
-            for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
-                now[("vehicle", i, j)] = float(d[i, j])
-        for k, obs in enumerate(self.obstacles):
-            dist = obs.distance_m(pos_ned_m)
-            for i in np.nonzero(dist < self.radii_m)[0].tolist():
-                now[("obstacle", i, k)] = float(dist[i])
+        kinds, aa, bb = (v[:count].tolist() for v in (self._kind, self._a, self._b))
+        for kind, a, b, d in zip(kinds, aa, bb, self._dist_m[:count].tolist(), strict=True):
+            now[("vehicle" if kind == KIND_VEHICLE else "obstacle", a, b)] = d
         started = [
             Contact(kind, a, b, now[(kind, a, b)])
             for (kind, a, b) in now

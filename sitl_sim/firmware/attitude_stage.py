@@ -37,10 +37,19 @@ class AttitudeStage:
 
     def __init__(self, airframe: Airframe, params: att.AttitudeParams) -> None:
         self.airframe = airframe
-        self.params = params
         self.mixer = Mixer.from_airframe(airframe)
-        self.kernel = AttitudeKernel(params)
+        self.params = params
         self.state = att.reset()
+
+    @property
+    def params(self) -> att.AttitudeParams:
+        """Gains and limits; setting them (parameters changed) keeps the integrators."""
+        return self._params
+
+    @params.setter
+    def params(self, params: att.AttitudeParams) -> None:
+        self._params = params
+        self.kernel = AttitudeKernel(params)
 
     def reset(self) -> None:
         """Zero the integrators (arming, mode changes)."""

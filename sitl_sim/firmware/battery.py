@@ -64,6 +64,17 @@ def rotor_shaft_power_w(drag_torque_coeff_n_m_s2: float, rotor_speed_rad_s: np.n
     return float(drag_torque_coeff_n_m_s2 * np.sum(w**3))
 
 
+def fleet_rotor_shaft_power_w(
+    drag_torque_coeff_n_m_s2: np.ndarray, rotor_speed_rad_s: np.ndarray
+) -> np.ndarray:
+    """:func:`rotor_shaft_power_w` of N vehicles at once (the same bits) [W], (N,).
+
+    ``drag_torque_coeff_n_m_s2`` (N,) [N m s^2], ``rotor_speed_rad_s`` (N, rotors) [rad/s].
+    """
+    w = np.abs(np.asarray(rotor_speed_rad_s, dtype=float))
+    return np.asarray(drag_torque_coeff_n_m_s2, dtype=float) * np.add.reduce(w**3, axis=1)
+
+
 class BatteryModel:
     """One battery pack; mutable (consumed charge)."""
 
@@ -101,6 +112,11 @@ class BatteryModel:
 
     def update(self, dt_s: float, shaft_power_w: float) -> BatteryState:
         """Draw ``shaft_power_w`` [W] (plus avionics) for ``dt_s`` [s]; returns the new state."""
+        self.draw(dt_s, shaft_power_w)
+        return self.state()
+
+    def draw(self, dt_s: float, shaft_power_w: float) -> None:
+        """:meth:`update` without building the state (the firmware's per-step call)."""
         c = self.config
         ocv = self.open_circuit_voltage_v()
         p_elec = max(shaft_power_w, 0.0) / c.efficiency + ocv * c.avionics_current_a
@@ -111,7 +127,6 @@ class BatteryModel:
         self._voltage_v, self._current_a = v, i
         if dt_s > 0.0:
             self.consumed_mah += i * dt_s / 3.6
-        return self.state()
 
     def state(self) -> BatteryState:
         """The last computed voltage and current, and the charge figures."""

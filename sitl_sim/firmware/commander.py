@@ -176,6 +176,7 @@ class VehicleFirmware:
         self._last_warn_s = -math.inf
         self._last_thrust_norm = 0.0
         self._rotor_speed_rad_s: np.ndarray | None = None
+        self._shaft_power_w: float | None = None
         self._bat_level = 0
         self._cache_version = -1
         self._att_params: AttitudeParams | None = None
@@ -368,12 +369,17 @@ class VehicleFirmware:
         assert self._pos_params is not None
         return self._pos_params
 
-    def set_rotor_speeds(self, rotor_speed_rad_s: np.ndarray) -> None:
+    def set_rotor_speeds(
+        self, rotor_speed_rad_s: np.ndarray, shaft_power_w: float | None = None
+    ) -> None:
         """Measured rotor speeds [rad/s] for the battery's power draw (call before ``step``).
 
-        Without it the battery uses the rotor speeds implied by the commanded thrust.
+        ``shaft_power_w``: their :func:`rotor_shaft_power_w` [W] when the caller has it
+        already (the server computes it for all vehicles in one call). Without any call
+        the battery uses the rotor speeds implied by the commanded thrust.
         """
         self._rotor_speed_rad_s = np.array(rotor_speed_rad_s, dtype=float)
+        self._shaft_power_w = shaft_power_w
 
     def estimator_ready(self, now_s: float) -> bool:
         """ArduPilot persona: "EKF/GPS" ready (``now_s >= SIM_EKF_READY_T``); PX4 always.
@@ -658,7 +664,8 @@ class VehicleFirmware:
                     self._took_off = True
                     self._emit(Severity.INFO, "Takeoff detected")
             return
-        speed = float(np.linalg.norm(s.vel_ned_m_s))
+        vn, ve, vd = s.vel_ned_m_s.tolist()
+        speed = math.sqrt(vn * vn + ve * ve + vd * vd)
         low = not self._armed or self._last_thrust_norm < (
             LAND_THRUST_FRAC * self.airframe.hover_thrust_norm
         )
@@ -751,15 +758,17 @@ class VehicleFirmware:
 
     def _update_battery(self, dt_s: float) -> None:
         d = self.airframe.rotor.drag_torque_coeff_n_m_s2
-        if self._rotor_speed_rad_s is not None:
+        if self._shaft_power_w is not None:
+            p_w = self._shaft_power_w
+        elif self._rotor_speed_rad_s is not None:
             p_w = rotor_shaft_power_w(d, self._rotor_speed_rad_s)
         else:
             t_rotor = self._last_thrust_norm * self.airframe.max_rotor_thrust_n
             omega = math.sqrt(max(t_rotor, 0.0) / self.airframe.rotor.thrust_coeff_n_s2)
             p_w = 4.0 * d * omega**3
-        bat = self.battery_model.update(dt_s, p_w)
+        self.battery_model.draw(dt_s, p_w)
         if self._px4:
-            frac = bat.remaining_frac
+            frac = self.battery_model.remaining_frac
             level = 0
             for lvl, name in ((1, "BAT_LOW_THR"), (2, "BAT_CRIT_THR"), (3, "BAT_EMERGEN_THR")):
                 if frac < self.params.get(name):

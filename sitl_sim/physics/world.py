@@ -17,6 +17,7 @@ width between updates; wind is sampled once per ``step`` call.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -99,8 +100,8 @@ class World:
     def set_pwm(self, pwm_us: np.ndarray) -> None:
         """Set the ESC inputs (N, 4) [us] held from now on; NaN is treated as PWM min."""
         pwm = np.array(pwm_us, dtype=float).reshape(self.n, 4)
-        bad = ~np.isfinite(pwm)
-        if bad.any():
+        if not math.isfinite(pwm.sum()):  # finite unless some entry is NaN or inf
+            bad = ~np.isfinite(pwm)
             pwm[bad] = np.broadcast_to(self.params[:, [L.P_PWM_MIN]], pwm.shape)[bad]
         self.pwm_us = pwm
 

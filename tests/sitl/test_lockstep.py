@@ -10,19 +10,27 @@ real time.
 from __future__ import annotations
 
 import json
+import select
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from tests.sitl.conftest import SitlProcess
+from companion.control.gains import load_gains
+from sitl_sim.clock import ClockConfig, ClockKind
+from sitl_sim.mavlink.endpoint import PortPlan
+from sitl_sim.server import Sitl, SitlConfig
+from tests.sitl.conftest import ROOT, SitlProcess, free_port_offset
 from tests.sitl.lockstep_client import (
     Answer,
     LockstepClient,
+    Setpoint,
     altitude_hold_script,
     climb_and_tilt_script,
     links_for,
 )
+from uavcore.airframe import load_airframe
 
 pytestmark = pytest.mark.sitl
 
@@ -189,3 +197,35 @@ def test_tlog_is_identical_however_a_ticks_answer_is_split(sitl_process, tmp_pat
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
     a, b = (tmp_path / d / "vehicle0.tlog" for d in "ab")
     assert a.read_bytes() == b.read_bytes(), "tlog depends on the client's wall timing"
+
+
+def _in_process_sitl(kind: ClockKind) -> tuple[Sitl, int]:
+    offset = free_port_offset(1)
+    af = load_airframe(ROOT / "configs" / "vehicles" / "x500_quadx.toml")
+    gains = load_gains(ROOT / "configs" / "gains" / "x500_quadx.toml")
+    ports = PortPlan(14580 + offset, 14540 + offset, 18570 + offset, 14550 + offset)
+    cfg = SitlConfig(airframes=(af,), gains=(gains,), start_ned_m=np.zeros((1, 3)),
+                     start_yaw_rad=np.zeros(1), clock=ClockConfig(kind), ports=ports)  # fmt: skip
+    return Sitl(cfg), offset
+
+
+@pytest.mark.parametrize("kind", ["lockstep", "realtime"])
+def test_lockstep_reads_its_sockets_at_tick_boundaries_only(kind: ClockKind) -> None:
+    """A message arriving during a tick is handled when the tick ends (realtime: next frame)."""
+    sitl, offset = _in_process_sitl(kind)
+    (link,) = links_for(offset, 1)
+    try:
+        ep = sitl.endpoints[0]
+        link.setpoint(20, Setpoint(thrust=0.0))  # answers tick 20 ms before it is computed
+        ready, _, _ = select.select(ep.sockets(), [], [], 2.0)
+        assert ready, "the datagram did not arrive"
+        for _ in range(5):  # one tick of 20 ms
+            sitl.frame()
+        if kind == "lockstep":
+            assert ep.last_setpoint_time_boot_ms is None  # not read while computing the tick
+            sitl._wait_for_answers(time.monotonic() + 2.0)
+        assert ep.last_setpoint_time_boot_ms == 20
+        assert round(sitl.now_s * 1000) == 20 and sitl.summary.lockstep_dropouts == 0
+    finally:
+        link.close()
+        sitl.close()

@@ -6,8 +6,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sitl_sim.clock import ClockConfig
+from sitl_sim.physics.contact_kernel import (
+    KIND_VEHICLE,
+    contacts_kernel,
+    max_contacts,
+    pack_obstacles,
+)
 from sitl_sim.world_config import ContactMonitor, Obstacle, load_world
 from uavcore.schema import ConfigError
 
@@ -53,6 +61,48 @@ def test_contacts_are_reported_once_when_they_start() -> None:
     assert [(c.kind, c.a, c.b) for c in mon.update(hit)] == [("obstacle", 2, 0)]
     assert mon.update(far) == []
     assert len(mon.update(close)) == 1  # a new contact after separating
+
+
+def _reference_contacts(
+    pos: np.ndarray, radii: np.ndarray, obstacles: tuple[Obstacle, ...]
+) -> list[tuple[str, int, int, float]]:
+    """The NumPy formulation the kernel replaced (same order of results)."""
+    found = []
+    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
+    reach = radii[:, None] + radii[None, :]
+    ii, jj = np.nonzero(np.triu(d < reach, k=1))
+    for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
+        found.append(("vehicle", i, j, float(d[i, j])))
+    for k, obs in enumerate(obstacles):
+        dist = obs.distance_m(pos)
+        for i in np.nonzero(dist < radii)[0].tolist():
+            found.append(("obstacle", i, k, float(dist[i])))
+    return found
+
+
+coord = st.floats(-30.0, 30.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.tuples(coord, coord, st.floats(-30.0, 2.0)), min_size=1, max_size=8),
+    st.floats(0.5, 12.0),
+    st.lists(
+        st.tuples(coord, st.floats(0.5, 20.0), coord, st.floats(0.5, 20.0), st.floats(0.5, 40.0)),
+        max_size=3,
+    ),
+)
+def test_contact_kernel_matches_the_numpy_formulation(points, radius, boxes) -> None:  # type: ignore[no-untyped-def]
+    pos = np.array(points)
+    radii = radius * (0.5 + np.arange(len(points)) / len(points))
+    obstacles = tuple(Obstacle(n0, n0 + dn, e0, e0 + de, h) for n0, dn, e0, de, h in boxes)
+    size = max_contacts(len(pos), len(obstacles))
+    kind, a, b = (np.zeros(size, dtype=np.int64) for _ in range(3))
+    dist = np.zeros(size)
+    count = contacts_kernel(pos, radii, pack_obstacles(obstacles), kind, a, b, dist)
+    got = [("vehicle" if kind[c] == KIND_VEHICLE else "obstacle", int(a[c]), int(b[c]),
+            float(dist[c])) for c in range(count)]  # fmt: skip
+    assert got == _reference_contacts(pos, radii, obstacles)  # distances bit for bit
 
 
 def test_clock_config_validation() -> None:

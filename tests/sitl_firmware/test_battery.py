@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from sitl_sim.firmware.api import MavResult
-from sitl_sim.firmware.battery import BatteryConfig, BatteryModel, rotor_shaft_power_w
+from sitl_sim.firmware.battery import (
+    BatteryConfig,
+    BatteryModel,
+    fleet_rotor_shaft_power_w,
+    rotor_shaft_power_w,
+)
 from uavcore.airframe import Airframe
 
 from .sim import Sim, make_firmware
@@ -40,6 +45,24 @@ def test_hover_current_is_plausible(x500: Airframe) -> None:
     st = BatteryModel().update(0.01, p)
     assert 150.0 < p < 350.0  # shaft power of a 2 kg quad
     assert 15.0 < st.current_a < 35.0
+
+
+def test_fleet_shaft_power_is_the_per_vehicle_power_bit_for_bit() -> None:
+    rng = np.random.default_rng(7)
+    for n in (1, 3, 7, 50):
+        speeds = rng.uniform(-50.0, 1500.0, size=(n, 4))
+        drag = rng.uniform(1e-7, 1e-5, size=n)
+        fleet = fleet_rotor_shaft_power_w(drag, speeds)
+        each = [rotor_shaft_power_w(float(drag[i]), speeds[i]) for i in range(n)]
+        assert fleet.tolist() == each
+
+
+def test_draw_is_update_without_the_state() -> None:
+    a, b = BatteryModel(), BatteryModel()
+    for p_w in (0.0, 240.0, 900.0):
+        st = a.update(0.004, p_w)
+        b.draw(0.004, p_w)
+        assert b.state() == st
 
 
 def test_px4_low_battery_refuses_arming_and_warns() -> None:
