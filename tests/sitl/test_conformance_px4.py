@@ -334,8 +334,9 @@ def test_ping_timesync_home_and_empty_mission(sitl_process) -> None:  # type: ig
     p = c.wait("PING")
     assert (p.time_usec, p.seq, p.target_system, p.target_component) == (123456789, 42, 255, 0)
     c.mav.timesync_send(0, 987654321)
-    ts = c.wait("TIMESYNC")
-    assert ts.tc1 > 0 and ts.ts1 == 987654321
+    # the autopilot also sends its own TIMESYNC requests (tc1 = 0): wait for our reply
+    ts = c.wait("TIMESYNC", lambda m: m.ts1 == 987654321)
+    assert ts.tc1 > 0
     assert abs(ts.tc1 / 1e6 - c.newest_ms) < 100  # simulated ns, same clock as time_boot_ms
     for cmd, params in ((512, (242,)), (410, ())):
         assert c.command(cmd, *params).result == 0
