@@ -17,7 +17,9 @@ Lockstep contract (for our companions; external tools should use realtime or spe
 ---------------------------------------------------------------------------------
 - The world advances in ticks of ``period_s`` (default 20 ms: the companion's
   50 Hz loop). After advancing to tick time ``T`` the SITL sends the telemetry
-  that is due, stamped with ``time_boot_ms <= T``.
+  that was due during the tick, each message stamped with its own frame's
+  ``time_boot_ms <= T``, all at once: one datagram per link (a few if the tick's
+  messages exceed a datagram), so a participant wakes once per tick.
 - A participant answers tick ``T`` by sending, after any commands it has for
   that tick, one SET_ATTITUDE_TARGET with ``time_boot_ms >= T`` (the stamp of
   the newest telemetry it used). The setpoint is its last message of the tick.

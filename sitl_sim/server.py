@@ -247,8 +247,9 @@ class Sitl:
         self.summary.frames += 1
         for c in self.contacts.update(self.world.state[:, L.POS]):
             self._report_contact(c.kind, c.a, c.b, c.distance_m)
+        flush = not self._lockstep  # lockstep: the whole tick goes out at its end (run)
         for ep, snap in zip(self.endpoints, self._telemetry_of, strict=True):
-            ep.publish(self.now_s, snap)
+            ep.publish(self.now_s, snap, flush)
         if self.log.state_due(self.now_s):
             self.log.state(
                 self.now_s,
@@ -287,6 +288,7 @@ class Sitl:
         for everybody, participants or not, then whenever data arrives until the answers
         are in.
         """
+        owner = {s.fileno(): ep for ep in self.endpoints for s in ep.sockets()}
         socks = [s for ep in self.endpoints for s in ep.sockets()]
         for ep in self.endpoints:
             ep.poll(self.now_s)
@@ -315,9 +317,10 @@ class Sitl:
                     self.log.event(self.now_s, i, "lockstep", text)
                 return
             ready, _, _ = select.select(socks, [], [], min(remaining, 0.1))
-            if ready:
-                for ep in self.endpoints:
-                    ep.poll(self.now_s)
+            # only the endpoints that have data: with N vehicles, N answers each waking
+            # the loop would otherwise cost N x N empty reads per tick
+            for ep in dict.fromkeys(owner[s.fileno()] for s in ready):
+                ep.poll(self.now_s)
 
     # --- the run ---------------------------------------------------------------------------
 
@@ -339,6 +342,8 @@ class Sitl:
                 if lockstep:
                     for _ in range(frames_per_tick):
                         self.frame()
+                    for ep in self.endpoints:
+                        ep.flush()  # the tick's telemetry, one datagram per link
                     self._wait_for_answers(time.monotonic() + clock.lockstep_timeout_s)
                 else:
                     self.frame()

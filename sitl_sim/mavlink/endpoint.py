@@ -361,9 +361,16 @@ class VehicleEndpoint:
         return handled
 
     def publish(
-        self, now_s: float, snap: TelemetrySnapshot | Callable[[], TelemetrySnapshot]
+        self,
+        now_s: float,
+        snap: TelemetrySnapshot | Callable[[], TelemetrySnapshot],
+        flush: bool = True,
     ) -> int:
         """Send the streams due at ``now_s`` [s] on each link; returns messages sent.
+
+        ``flush=False`` leaves them queued for a later ``flush`` (or ``poll``): lockstep
+        sends a whole tick's telemetry, every frame's messages with their own stamps, in
+        one datagram per link at the tick's end, when the participants read it anyway.
 
         ``snap`` is the vehicle's snapshot at ``now_s``, or a zero-argument callable
         returning it: called at most once, when some stream is due on some link (most
@@ -391,7 +398,8 @@ class VehicleEndpoint:
                     self.send(link, msg, now_s)
                     sent += 1
             sent += self._drain_params(link, now_s)
-        self.flush()
+        if flush:
+            self.flush()
         return sent
 
     def send_statustext(self, severity: Severity | int, text: str, now_s: float) -> None:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.control.gains import load_gains
 from sitl_sim.clock import ClockConfig, ClockKind
@@ -26,6 +27,7 @@ from tests.sitl.lockstep_client import (
     Answer,
     LockstepClient,
     Setpoint,
+    VehicleLink,
     altitude_hold_script,
     climb_and_tilt_script,
     links_for,
@@ -199,13 +201,14 @@ def test_tlog_is_identical_however_a_ticks_answer_is_split(sitl_process, tmp_pat
     assert a.read_bytes() == b.read_bytes(), "tlog depends on the client's wall timing"
 
 
-def _in_process_sitl(kind: ClockKind) -> tuple[Sitl, int]:
+def _in_process_sitl(kind: ClockKind, duration_s: float | None = None) -> tuple[Sitl, int]:
     offset = free_port_offset(1)
     af = load_airframe(ROOT / "configs" / "vehicles" / "x500_quadx.toml")
     gains = load_gains(ROOT / "configs" / "gains" / "x500_quadx.toml")
     ports = PortPlan(14580 + offset, 14540 + offset, 18570 + offset, 14550 + offset)
     cfg = SitlConfig(airframes=(af,), gains=(gains,), start_ned_m=np.zeros((1, 3)),
-                     start_yaw_rad=np.zeros(1), clock=ClockConfig(kind), ports=ports)  # fmt: skip
+                     start_yaw_rad=np.zeros(1), clock=ClockConfig(kind), ports=ports,
+                     duration_s=duration_s)  # fmt: skip
     return Sitl(cfg), offset
 
 
@@ -226,6 +229,36 @@ def test_lockstep_reads_its_sockets_at_tick_boundaries_only(kind: ClockKind) -> 
             sitl._wait_for_answers(time.monotonic() + 2.0)
         assert ep.last_setpoint_time_boot_ms == 20
         assert round(sitl.now_s * 1000) == 20 and sitl.summary.lockstep_dropouts == 0
+    finally:
+        link.close()
+        sitl.close()
+
+
+def _datagram_stamps(link: VehicleLink) -> list[list[int]]:
+    """The ``time_boot_ms`` of the messages in each datagram waiting on ``link``."""
+    out = []
+    while select.select([link.sock], [], [], 0.5)[0]:
+        parser = mavlink2.MAVLink(None)
+        msgs = parser.parse_buffer(link.sock.recv(65535)) or []
+        out.append([m.time_boot_ms for m in msgs if hasattr(m, "time_boot_ms")])
+    return out
+
+
+def test_lockstep_sends_a_ticks_telemetry_in_one_datagram_at_its_end() -> None:
+    """Five frames of telemetry (100 Hz ATTITUDE, 50 Hz positions...), each message with
+    its own frame's stamp, reach the participant as one datagram when the tick is done."""
+    sitl, offset = _in_process_sitl("lockstep", duration_s=0.04)
+    (link,) = links_for(offset, 1)
+    try:
+        _datagram_stamps(link)  # the at-rest picture sent at start-up
+        for t_ms in (0, 20, 40):  # the answers to the start and to both ticks, in advance
+            link.setpoint(t_ms, Setpoint(thrust=0.0))
+        sitl.run()
+        ticks = _datagram_stamps(link)
+        assert len(ticks) == 2, f"expected one datagram per tick, got {ticks}"
+        for k, stamps in enumerate(ticks, start=1):
+            assert max(stamps) == 20 * k and min(stamps) > 20 * (k - 1)
+            assert len(set(stamps)) >= 2, stamps  # messages of several frames
     finally:
         link.close()
         sitl.close()
