@@ -83,6 +83,31 @@ class AttitudeSetpoint:
         if not 0.0 <= self.thrust_norm <= 1.0:
             raise ValueError(f"thrust_norm: must be in [0, 1], got {self.thrust_norm}")
 
+    @classmethod
+    def of_quaternion(
+        cls, q_frd_to_ned: list[float], thrust_norm: float, thrust_n: float | None = None
+    ) -> AttitudeSetpoint:
+        """``AttitudeSetpoint(q, thrust_norm, None, thrust_n)`` from four floats [w, x, y, z],
+        without the array round trips: the same checks and errors, and the normalisation
+        of :func:`uavcore.rotation.quat_normalize` (its one-quaternion path: the same
+        operations, so the same bits)."""
+        w, x, y, z = q_frd_to_ned
+        if not (math.isfinite(w) and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            raise ValueError(f"q_frd_to_ned: must be finite, got {[w, x, y, z]}")
+        s = math.sqrt(w * w + x * x + y * y + z * z)
+        if not math.isfinite(s) or s < 1e-12:
+            raise ValueError(f"cannot normalize quaternion {[w, x, y, z]}")
+        if not 0.0 <= thrust_norm <= 1.0:
+            raise ValueError(f"thrust_norm: must be in [0, 1], got {thrust_norm}")
+        q = np.array((w / s, x / s, y / s, z / s))
+        q.setflags(write=False)
+        sp = object.__new__(cls)
+        object.__setattr__(sp, "q_frd_to_ned", q)
+        object.__setattr__(sp, "thrust_norm", thrust_norm)
+        object.__setattr__(sp, "rates_ff_frd_rad_s", None)
+        object.__setattr__(sp, "thrust_n", thrust_n)
+        return sp
+
 
 @dataclass(frozen=True)
 class RateSetpoint:

@@ -36,7 +36,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from functools import cached_property
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -48,6 +49,60 @@ from uavcore.rotation import FloatArray, as_vector, quat_from_matrix
 
 ThrustMapping = Literal["max_thrust", "hover_thrust"]
 """How newtons map to ``thrust_norm`` (see the module docstring, item 5)."""
+
+
+class _AxisConstants(NamedTuple):
+    """What :func:`step` needs of one axis's gains, computed once per parameter set.
+
+    Attributes:
+        k1, k2: backstepping k1 [1/s], k2 [1/s^2].
+        k2_over_k1: k2 / k1 [1/s].
+        c1_over_k1: c1 / k1 [1].
+        kp, ki, kd: the PID gains of eq 23 [1/s^2, 1/s^3, 1/s].
+        integral_limit: limit of |int(e) dt| [m s].
+    """
+
+    k1: float
+    k2: float
+    k2_over_k1: float
+    c1_over_k1: float
+    kp: float
+    ki: float
+    kd: float
+    integral_limit: float
+
+
+class _LawConstants(NamedTuple):
+    """Per-axis constants (x, y, z) and ``tan(max_tilt_rad)`` [1] of a parameter set."""
+
+    x: _AxisConstants
+    y: _AxisConstants
+    z: _AxisConstants
+    tan_max_tilt: float
+
+
+def _axis_constants(g: bs.AxisGains, integral_limit: float) -> _AxisConstants:
+    kp, ki, kd = bs.pid_from_backstepping(g.k1, g.k2, g.c1, g.c2)
+    return _AxisConstants(g.k1, g.k2, g.k2 / g.k1, g.c1 / g.k1, kp, ki, kd, integral_limit)
+
+
+def _finite3(v: list[float], name: str) -> list[float]:
+    """``v`` (three floats), ValueError naming ``name`` as :func:`as_vector` if one is not
+    finite."""
+    x, y, z = v
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise ValueError(f"{name}: must be finite, got {v}")
+    return v
+
+
+def _vector3(x: float, y: float, z: float, name: str) -> FloatArray:
+    """A read-only array of three floats, ValueError naming ``name`` if one is not finite
+    (what :func:`uavcore.rotation.as_vector` gives, without its copy and shape check)."""
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise ValueError(f"{name}: must be finite, got {[x, y, z]}")
+    a = np.array((x, y, z))
+    a.setflags(write=False)
+    return a
 
 
 @dataclass(frozen=True)
@@ -122,6 +177,17 @@ class PositionParams:
         """(x, y, z) gains."""
         return (self.x, self.y, self.z)
 
+    @cached_property
+    def law_constants(self) -> _LawConstants:
+        """The gains' derived figures :func:`step` uses, computed on first use."""
+        lim = self.integral_limit_m_x_s.tolist()
+        return _LawConstants(
+            _axis_constants(self.x, lim[0]),
+            _axis_constants(self.y, lim[1]),
+            _axis_constants(self.z, lim[2]),
+            math.tan(self.max_tilt_rad),
+        )
+
 
 @dataclass(frozen=True)
 class PositionState:
@@ -133,6 +199,14 @@ class PositionState:
         object.__setattr__(
             self, "integral_ned_m_x_s", as_vector(self.integral_ned_m_x_s, 3, "integral_ned_m_x_s")
         )
+
+    @classmethod
+    def of_validated(cls, integral_ned_m_x_s: FloatArray) -> PositionState:
+        """A state around an array already checked as ``__post_init__`` would (read-only,
+        float, shape (3,), finite), without checking it again."""
+        state = object.__new__(cls)
+        object.__setattr__(state, "integral_ned_m_x_s", integral_ned_m_x_s)
+        return state
 
 
 def reset() -> PositionState:
@@ -151,6 +225,19 @@ class PositionInput:
     def __post_init__(self) -> None:
         object.__setattr__(self, "pos_ned_m", as_vector(self.pos_ned_m, 3, "pos_ned_m"))
         object.__setattr__(self, "vel_ned_m_s", as_vector(self.vel_ned_m_s, 3, "vel_ned_m_s"))
+
+    @classmethod
+    def of_arrays(
+        cls, pos_ned_m: FloatArray, vel_ned_m_s: FloatArray, reference: ReferenceSample
+    ) -> PositionInput:
+        """An input around two float arrays of shape (3,) (a :class:`VehicleState`'s),
+        neither copied nor checked: :func:`step` checks that they are finite, with the
+        errors of ``__post_init__``. The caller must not change them while it is in use."""
+        inp = object.__new__(cls)
+        object.__setattr__(inp, "pos_ned_m", pos_ned_m)
+        object.__setattr__(inp, "vel_ned_m_s", vel_ned_m_s)
+        object.__setattr__(inp, "reference", reference)
+        return inp
 
 
 @dataclass(frozen=True)
@@ -189,14 +276,47 @@ def thrust_norm_from_newtons(params: PositionParams, thrust_n: float) -> float:
     return min(max(t, 0.0), 1.0)
 
 
+def _clamp_xy(ex: float, ey: float, limit_xy_m: float) -> tuple[float, float]:
+    """Horizontal error [m] with its norm clamped to ``limit_xy_m``.
+
+    The norm is numpy's ``hypot`` (not ``math.hypot``, which rounds differently), and it
+    is only computed when the squared norm does not put the error clearly inside the
+    limit (``ex^2 + ey^2 < limit^2 (1 - 1e-9)`` is far beyond the rounding of either).
+    """
+    s2 = ex * ex + ey * ey
+    if s2 < limit_xy_m * limit_xy_m * (1.0 - 1e-9):
+        return ex, ey
+    n = float(np.hypot(ex, ey))
+    if n > limit_xy_m:
+        k = limit_xy_m / n
+        return ex * k, ey * k
+    return ex, ey
+
+
 def clamp_error(error_ned_m: FloatArray, limit_xy_m: float, limit_z_m: float) -> FloatArray:
     """Position error [m] with its horizontal norm and its vertical part clamped."""
-    e = np.array(error_ned_m, dtype=float)
-    n = float(np.hypot(e[0], e[1]))
-    if n > limit_xy_m:
-        e[:2] *= limit_xy_m / n
-    e[2] = min(max(e[2], -limit_z_m), limit_z_m)
-    return e
+    ex, ey, ez = np.asarray(error_ned_m, dtype=float).tolist()
+    ex, ey = _clamp_xy(ex, ey, limit_xy_m)
+    return np.array([ex, ey, min(max(ez, -limit_z_m), limit_z_m)])
+
+
+def _norm(v: FloatArray) -> float:
+    """``np.linalg.norm`` of a 1-D float array, without its checks: the same ``dot``
+    (BLAS, which may fuse multiply-adds) and square root, so the same bits."""
+    return math.sqrt(v.dot(v))
+
+
+def _limit_xy(
+    fx: float, fy: float, up: float, thrust_max_n: float, tan_max_tilt: float
+) -> tuple[float, float]:
+    """Horizontal force [N] scaled (direction kept) to the tilt and total-thrust limits
+    for the upward part ``up`` [N] (see :func:`limit_thrust_vector`)."""
+    h_norm = _norm(np.array((fx, fy)))
+    h_max = min(up * tan_max_tilt, math.sqrt(max(thrust_max_n**2 - up * up, 0.0)))
+    if h_norm > h_max:
+        k = h_max / h_norm
+        return fx * k, fy * k
+    return fx, fy
 
 
 def limit_thrust_vector(
@@ -208,20 +328,15 @@ def limit_thrust_vector(
     horizontal part keeps its direction and is scaled to at most
     ``min(up * tan(max_tilt), sqrt(thrust_max^2 - up^2))``.
     """
-    f = np.asarray(force_ned_n, dtype=float)
-    up = min(max(-float(f[2]), thrust_min_n), thrust_max_n)
-    h = f[:2].copy()
-    h_norm = float(np.linalg.norm(h))
-    h_max = min(up * math.tan(max_tilt_rad), math.sqrt(max(thrust_max_n**2 - up * up, 0.0)))
-    if h_norm > h_max:
-        h *= h_max / h_norm
-    return np.array([h[0], h[1], -up])
-
-
-def attitude_from_thrust(force_ned_n: FloatArray, yaw_rad: float) -> FloatArray:
-    """Attitude ``q_frd_to_ned`` whose -z body axis is along ``force_ned_n`` and Z-Y-X yaw is
-    ``yaw_rad``. The force must point upward (``F_z < 0``) and must not be horizontal."""
     fx, fy, fz = np.asarray(force_ned_n, dtype=float).tolist()
+    up = min(max(-fz, thrust_min_n), thrust_max_n)
+    hx, hy = _limit_xy(fx, fy, up, thrust_max_n, math.tan(max_tilt_rad))
+    return np.array([hx, hy, -up])
+
+
+def _attitude_matrix(fx: float, fy: float, fz: float, yaw_rad: float) -> list[list[float]]:
+    """Rows of the FRD-to-NED rotation whose -z body axis is along the force [N] and whose
+    Z-Y-X yaw is ``yaw_rad`` (see :func:`attitude_from_thrust`)."""
     n = math.sqrt(fx * fx + fy * fy + fz * fz)
     if n <= 0.0 or fz >= 0.0:
         raise ValueError(f"force_ned_n: must point upward (z < 0), got {[fx, fy, fz]}")
@@ -233,14 +348,54 @@ def attitude_from_thrust(force_ned_n: FloatArray, yaw_rad: float) -> FloatArray:
     xn = math.sqrt(xx * xx + xy * xy + xz * xz)  # non-zero: z_b has a positive down part
     xx, xy, xz = xx / xn, xy / xn, xz / xn
     yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
-    r = np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]])
-    return quat_from_matrix(r)
+    return [[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]]
+
+
+def attitude_from_thrust(force_ned_n: FloatArray, yaw_rad: float) -> FloatArray:
+    """Attitude ``q_frd_to_ned`` whose -z body axis is along ``force_ned_n`` and Z-Y-X yaw is
+    ``yaw_rad``. The force must point upward (``F_z < 0``) and must not be horizontal."""
+    fx, fy, fz = np.asarray(force_ned_n, dtype=float).tolist()
+    return quat_from_matrix(_attitude_matrix(fx, fy, fz, yaw_rad))
+
+
+def _axis_law(
+    c: _AxisConstants,
+    integral: float,
+    e: float,
+    rate: float,
+    rate_ff: float,
+    accel_ff: float,
+    coupling: float,
+    inertia: float,
+) -> tuple[float, float, float, float]:
+    """(chi1, chi2, rate_des, u) of :func:`backstepping.law` for one axis, in floats
+    (the same operations in the same order, so the same bits)."""
+    e_dot = rate - rate_ff
+    chi1 = c.k1 * e + c.k2 * integral
+    rate_des = rate_ff - c.k2_over_k1 * e - c.c1_over_k1 * chi1
+    chi2 = rate - rate_des
+    accel = -c.kp * e - c.ki * integral - c.kd * e_dot - coupling + accel_ff
+    return chi1, chi2, rate_des, inertia * accel
+
+
+def _integrate(c: _AxisConstants, integral: float, error: float, dt_s: float, sat: int) -> float:
+    """:func:`backstepping.integrate` for one axis in floats (``dt_s`` already checked)."""
+    if c.k2 == 0.0:
+        return 0.0
+    if sat * error >= 0.0:
+        integral += error * dt_s
+    return min(max(integral, -c.integral_limit), c.integral_limit)
 
 
 def step(
     params: PositionParams, state: PositionState, inp: PositionInput, dt_s: float
 ) -> tuple[PositionOutput, PositionState]:
     """One position-control step (see the module docstring).
+
+    In floats rather than 3-element arrays (numpy costs about 1 us per call on them);
+    the operations and their order are those of the array form, and the three norms
+    that were ``np.linalg.norm`` still use numpy's ``dot``, so the results are the same
+    bits (tests/control/test_position_equivalence.py).
 
     Args:
         params: gains, vehicle figures and limits.
@@ -251,55 +406,52 @@ def step(
     Returns:
         (output, new_state).
     """
+    if dt_s < 0.0 or not math.isfinite(dt_s):
+        raise ValueError(f"dt_s: must be a finite number >= 0, got {dt_s}")
     ref = inp.reference
-    err = clamp_error(
-        inp.pos_ned_m - ref.pos_ned_m, params.error_limit_xy_m, params.error_limit_z_m
+    law = params.law_constants
+    cx, cy, cz = law.x, law.y, law.z
+    px, py, pz = _finite3(inp.pos_ned_m.tolist(), "pos_ned_m")
+    vx, vy, vz = _finite3(inp.vel_ned_m_s.tolist(), "vel_ned_m_s")
+    rx, ry, rz = ref.pos_ned_m.tolist()
+    rvx, rvy, rvz = ref.vel_ned_m_s.tolist()
+    rax, ray, raz = ref.acc_ned_m_s2.tolist()
+    ix, iy, iz = state.integral_ned_m_x_s.tolist()
+    m = params.mass_kg
+
+    ex, ey = _clamp_xy(px - rx, py - ry, params.error_limit_xy_m)
+    ez = min(max(pz - rz, -params.error_limit_z_m), params.error_limit_z_m)
+    chi1_x, chi2_x, vdes_x, ux = _axis_law(cx, ix, ex, vx, rvx, rax, 0.0, m)
+    chi1_y, chi2_y, vdes_y, uy = _axis_law(cy, iy, ey, vy, rvy, ray, 0.0, m)
+    chi1_z, chi2_z, vdes_z, uz = _axis_law(cz, iz, ez, vz, rvz, raz, params.gravity_m_s2, m)
+
+    up = min(max(-uz, params.thrust_min_n), params.thrust_max_n)
+    fx, fy = _limit_xy(ux, uy, up, params.thrust_max_n, law.tan_max_tilt)
+    fz = -up
+    sat_x = bs.saturation_direction(ux, fx, 1e-9)
+    sat_y = bs.saturation_direction(uy, fy, 1e-9)
+    sat_z = bs.saturation_direction(uz, fz, 1e-9)
+    new_integral = _vector3(
+        _integrate(cx, ix, ex, dt_s, sat_x),
+        _integrate(cy, iy, ey, dt_s, sat_y),
+        _integrate(cz, iz, ez, dt_s, sat_z),
+        "integral_ned_m_x_s",
     )
-    coupling = np.array([0.0, 0.0, params.gravity_m_s2])
-    terms = []
-    for i, g in enumerate(params.gains):
-        ax_in = bs.AxisInput(
-            error=float(err[i]),
-            rate=float(inp.vel_ned_m_s[i]),
-            rate_ff=float(ref.vel_ned_m_s[i]),
-            accel_ff=float(ref.acc_ned_m_s2[i]),
-            coupling=float(coupling[i]),
-            inertia=params.mass_kg,
-        )
-        terms.append(bs.law(g, bs.AxisState(float(state.integral_ned_m_x_s[i])), ax_in))
-    f_cmd = np.array([t.u for t in terms])
-    f = limit_thrust_vector(f_cmd, params.thrust_min_n, params.thrust_max_n, params.max_tilt_rad)
-    sats = [bs.saturation_direction(float(f_cmd[i]), float(f[i]), 1e-9) for i in range(3)]
-    new_integral = np.array(
-        [
-            bs.integrate(
-                g,
-                bs.AxisState(float(state.integral_ned_m_x_s[i])),
-                float(err[i]),
-                dt_s,
-                sats[i],
-                float(params.integral_limit_m_x_s[i]),
-            ).integral
-            for i, g in enumerate(params.gains)
-        ]
-    )
-    thrust_n = float(np.linalg.norm(f))
-    q = attitude_from_thrust(f, ref.yaw_rad)
-    sp = AttitudeSetpoint(
-        q_frd_to_ned=q,
-        thrust_norm=thrust_norm_from_newtons(params, thrust_n),
-        rates_ff_frd_rad_s=None,
-        thrust_n=thrust_n,
+    f = np.array((fx, fy, fz))
+    thrust_n = _norm(f)
+    q = quat_from_matrix(_attitude_matrix(fx, fy, fz, ref.yaw_rad))
+    sp = AttitudeSetpoint.of_quaternion(
+        q.tolist(), thrust_norm_from_newtons(params, thrust_n), thrust_n
     )
     out = PositionOutput(
         setpoint=sp,
-        error_ned_m=err,
-        force_cmd_ned_n=f_cmd,
+        error_ned_m=np.array((ex, ey, ez)),
+        force_cmd_ned_n=np.array((ux, uy, uz)),
         force_ned_n=f,
-        vel_des_ned_m_s=np.array([t.rate_des for t in terms]),
-        chi1=np.array([t.chi1 for t in terms]),
-        chi2=np.array([t.chi2 for t in terms]),
-        saturation=(sats[0], sats[1], sats[2]),
-        tilt_rad=math.acos(min(1.0, -float(f[2]) / thrust_n)),
+        vel_des_ned_m_s=np.array((vdes_x, vdes_y, vdes_z)),
+        chi1=np.array((chi1_x, chi1_y, chi1_z)),
+        chi2=np.array((chi2_x, chi2_y, chi2_z)),
+        saturation=(sat_x, sat_y, sat_z),
+        tilt_rad=math.acos(min(1.0, up / thrust_n)),
     )
-    return out, PositionState(new_integral)
+    return out, PositionState.of_validated(new_integral)

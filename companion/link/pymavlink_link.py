@@ -27,6 +27,11 @@ link read are decoded by pymavlink; the others give their ``time_boot_ms`` from
 their bytes (:mod:`companion.link.wire_layout`). Other transports and signed links
 use pymavlink's ``recv_msg``. Either way ``stop()`` is checked before every message.
 
+Sending: SET_ATTITUDE_TARGET, once per control tick, is packed by
+:func:`companion.link.attitude_packet.pack_attitude_target` (the bytes pymavlink would
+send, with pymavlink's sequence number and counters) unless the link is signed; every
+other message goes through pymavlink.
+
 ``udpin`` waits for the autopilot to speak first (as MAVSDK's ``udpin://``): writes
 before the first received datagram go nowhere. ``udpout`` speaks first (our heartbeat
 tells the autopilot where to send).
@@ -46,9 +51,11 @@ from typing import Any, BinaryIO
 
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink picks its wire version from this
 
+import numpy as np
 from pymavlink import mavutil
 
 from companion.link.api import AttitudeCommand, AutopilotInfo, CommandResult
+from companion.link.attitude_packet import pack_attitude_target
 from companion.link.commands import CommandTracker
 from companion.link.profiles import ARDUPILOT_DATA_STREAMS_HZ, Profile
 from companion.link.telemetry import MavlinkTelemetry, TelemetrySnapshot
@@ -74,6 +81,11 @@ MAV_PARAM_TYPE_INT32 = 6
 ATTITUDE_TYPE_MASK = 7
 """SET_ATTITUDE_TARGET type_mask: ignore the body rates (attitude quaternion + thrust)."""
 FORCE_DISARM_MAGIC = 21196.0
+_MAVLINK2 = mavutil.mavlink.MAVLink
+"""pymavlink's MAVLink 2 ardupilotmega sender, the one :func:`pack_attitude_target` mimics."""
+_NO_RATES = (0.0, 0.0, 0.0)
+"""Body rates of SET_ATTITUDE_TARGET (ignored: type_mask 7) [rad/s]."""
+_TLOG_STAMP = struct.Struct(">Q")
 
 
 def _allow_unsigned(mav: Any, msgid: int) -> bool:
@@ -167,9 +179,10 @@ class PymavlinkLink:
             self._tlog = None
 
     def _log(self, frame: bytes) -> None:
+        """One tlog record: the Unix time [us] (low 2 bits cleared, as pymavlink's tlogs),
+        8 bytes big endian, then the frame."""
         if self._tlog is not None:
-            usec = int(time.time() * 1e6) & ~3
-            self._tlog.write(struct.pack(">Q", usec) + frame)
+            self._tlog.write(_TLOG_STAMP.pack(int(time.time() * 1e6) & ~3) + frame)
 
     def _on_send(self, msg: Any) -> None:
         self.tx_messages += 1
@@ -324,18 +337,29 @@ class PymavlinkLink:
         )
 
     def send_attitude(self, cmd: AttitudeCommand) -> None:
-        q = [float(x) for x in cmd.q_frd_to_ned]
-        self._mav().set_attitude_target_send(
-            int(cmd.time_boot_ms) & 0xFFFFFFFF,
-            self.sysid,
-            1,
-            ATTITUDE_TYPE_MASK,
-            q,
-            0.0,
-            0.0,
-            0.0,
-            float(cmd.thrust),
-        )
+        """SET_ATTITUDE_TARGET (type_mask 7). Unsigned MAVLink 2 (every link but a signed
+        one) is packed by :func:`pack_attitude_target` and written as pymavlink's
+        ``MAVLink.send`` does (same bytes, sequence number and counters, then what the
+        send callback does); a signed link goes through pymavlink."""
+        mav = self._mav()
+        q = np.asarray(cmd.q_frd_to_ned, dtype=float).tolist()
+        stamp = int(cmd.time_boot_ms) & 0xFFFFFFFF
+        thrust = float(cmd.thrust)
+        if type(mav) is not _MAVLINK2 or mav.signing.sign_outgoing:
+            mav.set_attitude_target_send(
+                stamp, self.sysid, 1, ATTITUDE_TYPE_MASK, q, 0.0, 0.0, 0.0, thrust
+            )
+        else:
+            packet = pack_attitude_target(
+                mav.seq, mav.srcSystem, mav.srcComponent, stamp, self.sysid, 1,
+                ATTITUDE_TYPE_MASK, q, _NO_RATES, thrust,
+            )  # fmt: skip
+            mav.file.write(packet)
+            mav.seq = (mav.seq + 1) % 256
+            mav.total_packets_sent += 1
+            mav.total_bytes_sent += len(packet)
+            self.tx_messages += 1  # what _on_send does with pymavlink's message
+            self._log(packet)
         self.setpoints_sent += 1
 
     def request_streams(self, rates_hz: dict[int, float]) -> None:

@@ -29,29 +29,48 @@ class GuardedSetpoint:
     thrust: float
 
 
-def tilt_rad(q_frd_to_ned: FloatArray) -> float:
+def tilt_rad(q_frd_to_ned: FloatArray | list[float]) -> float:
     """Angle between the body z axis and the NED down axis [rad]."""
     x, y = float(q_frd_to_ned[1]), float(q_frd_to_ned[2])
     r22 = 1.0 - 2.0 * (x * x + y * y)  # R[2, 2] of a unit quaternion
     return math.acos(min(1.0, max(-1.0, r22)))
 
 
-def check(q_frd_to_ned: FloatArray, thrust: float, max_tilt_rad: float) -> str | None:
-    """Why a setpoint must not be sent (None: it may)."""
+def _check(
+    q_frd_to_ned: FloatArray, thrust: float, max_tilt_rad: float
+) -> tuple[str | None, list[float]]:
+    """(why the setpoint must not be sent or None, its quaternion normalised when it may).
+
+    In floats: the norm is ``np.linalg.norm``'s (numpy's ``dot``, then the square root),
+    the unit quaternion ``q / norm``, so the values are those of the array form.
+    """
     q = np.asarray(q_frd_to_ned, dtype=float)
     if q.shape != (4,):
-        return f"quaternion has shape {q.shape}"
-    if not (np.all(np.isfinite(q)) and math.isfinite(thrust)):
-        return "non-finite value"
-    norm = float(np.linalg.norm(q))
+        return f"quaternion has shape {q.shape}", []
+    w, x, y, z = q.tolist()
+    if not (
+        math.isfinite(w)
+        and math.isfinite(x)
+        and math.isfinite(y)
+        and math.isfinite(z)
+        and math.isfinite(thrust)
+    ):
+        return "non-finite value", []
+    norm = math.sqrt(q.dot(q))
     if abs(norm - 1.0) > QUAT_NORM_TOL:
-        return f"quaternion norm {norm:.6f} is not 1"
+        return f"quaternion norm {norm:.6f} is not 1", []
     if not 0.0 <= thrust <= 1.0:
-        return f"thrust {thrust:.4g} outside 0..1"
-    tilt = tilt_rad(q / norm)
+        return f"thrust {thrust:.4g} outside 0..1", []
+    unit = [w / norm, x / norm, y / norm, z / norm]
+    tilt = tilt_rad(unit)
     if tilt > max_tilt_rad:
-        return f"tilt {math.degrees(tilt):.1f} deg above {math.degrees(max_tilt_rad):.1f} deg"
-    return None
+        return f"tilt {math.degrees(tilt):.1f} deg above {math.degrees(max_tilt_rad):.1f} deg", []
+    return None, unit
+
+
+def check(q_frd_to_ned: FloatArray, thrust: float, max_tilt_rad: float) -> str | None:
+    """Why a setpoint must not be sent (None: it may)."""
+    return _check(q_frd_to_ned, thrust, max_tilt_rad)[0]
 
 
 class SetpointGuard:
@@ -69,10 +88,9 @@ class SetpointGuard:
 
     def filter(self, q_frd_to_ned: FloatArray, thrust: float) -> tuple[GuardedSetpoint, str | None]:
         """(setpoint to send, rejection reason or None)."""
-        reason = check(q_frd_to_ned, thrust, self.max_tilt_rad)
+        reason, unit = _check(q_frd_to_ned, thrust, self.max_tilt_rad)
         if reason is None:
-            q = np.asarray(q_frd_to_ned, dtype=float)
-            good = GuardedSetpoint(q / float(np.linalg.norm(q)), float(thrust))
+            good = GuardedSetpoint(np.array(unit), float(thrust))
             self.last_good = good
             self.consecutive = 0
             return good, None

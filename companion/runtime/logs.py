@@ -78,8 +78,15 @@ class TrackingStats:
 
 
 def _floats(a: Any) -> list[float]:
-    """``a`` as a list of Python floats (one numpy call instead of one per element)."""
+    """``a`` as a new list of Python floats (one numpy call instead of one per element)."""
+    if type(a) is np.ndarray and a.dtype.char == "d":
+        return a.tolist()
     return list(np.asarray(a, dtype=float).tolist())
+
+
+_NAN3 = [math.nan] * 3
+_NAN4 = [math.nan] * 4
+"""Empty cells of a missing 3- or 4-vector (copied into the row, never changed)."""
 
 
 @dataclass
@@ -154,31 +161,29 @@ class RunLogs:
         terms: dict[str, Any] | None,
         guard: str,
     ) -> None:
-        """One loop.csv row (None fields become empty cells)."""
-        nan3 = (math.nan,) * 3
-
-        def f(v: Any) -> Any:
-            return "" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.5g}"
-
-        def fs(a: Any) -> list[Any]:
-            return [f(x) for x in _floats(a)]
-
+        """One loop.csv row (None fields, and NaN, become empty cells; numbers ``.5g``)."""
         t = terms or {}
-        vals: list[Any] = [f"{t_s:.3f}", stamp_ms, phase]
-        vals += fs(pos_ned_m) + fs(vel_ned_m_s) + [f(math.degrees(x)) for x in _floats(euler_rad)]
-        vals += fs(ref_pos_ned_m if ref_pos_ned_m is not None else nan3)
-        vals += fs(ref_vel_ned_m_s if ref_vel_ned_m_s is not None else nan3)
-        vals += fs(q if q is not None else (math.nan,) * 4)
-        vals += [f(thrust), f(t.get("thrust_norm"))]
+        nums: list[Any] = _floats(pos_ned_m) + _floats(vel_ned_m_s)
+        nums += [math.degrees(x) for x in _floats(euler_rad)]
+        nums += _floats(ref_pos_ned_m) if ref_pos_ned_m is not None else _NAN3
+        nums += _floats(ref_vel_ned_m_s) if ref_vel_ned_m_s is not None else _NAN3
+        nums += _floats(q) if q is not None else _NAN4
+        nums.append(math.nan if thrust is None else thrust)
+        thrust_norm = t.get("thrust_norm")
+        nums.append(math.nan if thrust_norm is None else thrust_norm)
         for k in ("error", "vel_des", "chi1", "chi2"):
-            vals += fs(t.get(k, nan3))
+            v = t.get(k)
+            nums += _NAN3 if v is None else _floats(v)
+        vals: list[Any] = [f"{t_s:.3f}", stamp_ms, phase]
+        vals += [f"{v:.5g}" if v == v else "" for v in nums]  # v != v: NaN
         vals += list(t.get("saturation", ("", "", "")))
         vals.append(guard)
         self._csv.writerow(vals)
 
     def track(self, pos_ned_m: FloatArray, ref_ned_m: FloatArray) -> None:
         """Add one mission-phase sample to the tracking statistics."""
-        self.tracking.add(float(np.linalg.norm(np.asarray(pos_ned_m) - np.asarray(ref_ned_m))))
+        d = np.asarray(pos_ned_m, dtype=float) - np.asarray(ref_ned_m, dtype=float)
+        self.tracking.add(math.sqrt(d.dot(d)))  # np.linalg.norm's dot and sqrt: same bits
 
     def write_summary(self, exit_code: int, reason: str, t_end_s: float | None) -> Path:
         """Close the last phase and write summary.json; returns its path."""

@@ -86,7 +86,7 @@ class ControlStep:
 
     def step(self, state: VehicleState, ref: ReferenceSample, dt_s: float) -> ControlResult:
         dt = min(max(dt_s, 0.25 * self.period_s), 4.0 * self.period_s)
-        inp = position.PositionInput(state.pos_ned_m, state.vel_ned_m_s, ref)
+        inp = position.PositionInput.of_arrays(state.pos_ned_m, state.vel_ned_m_s, ref)
         out, self.state = position.step(self.params, self.state, inp, dt)
         if self.thrust.semantics == "climb_rate":
             v_up = -float(out.vel_des_ned_m_s[2])
