@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.control.attitude import AttitudeParams, AttitudeSetpoint
 from companion.control.gains import GainsFile
 from sitl_sim.clock import ClockConfig, Pacer
 from sitl_sim.closed_loop import LoopRates
@@ -109,6 +110,19 @@ class RunSummary:
         return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else float("nan")
 
 
+def _warm_up_kernels(cfg: SitlConfig, params: AttitudeParams) -> None:
+    """One call of each of the frame's numba kernels (attitude + mixer, RK4, contacts) on
+    a throwaway one-vehicle copy, so they are compiled or loaded from the cache now."""
+    af = cfg.airframes[0]
+    world = World((af,), np.zeros((1, 3)), [0.0], wind=cfg.wind, dt_s=1.0 / cfg.rates.physics_hz)
+    attitude = FleetAttitude((af,), [params])
+    attitude.set_setpoint(0, AttitudeSetpoint(np.array([1.0, 0.0, 0.0, 0.0]), 0.5))
+    world.set_pwm(attitude.step(world.state, 1.0 / cfg.rates.attitude_hz))
+    world.step(cfg.rates.physics_per_attitude)
+    radii = np.full(2, 1.25 * af.body.arm_length_m)  # a pair, so the pair test runs too
+    ContactMonitor(radii, cfg.obstacles).update(np.array([[0.0, 0.0, -5.0], [0.0, 50.0, -5.0]]))
+
+
 class Sitl:
     """A running SITL world. Build, then :meth:`run` (or drive :meth:`frame` in tests)."""
 
@@ -156,6 +170,12 @@ class Sitl:
                 )
                 self.firmwares.append(fw)
                 self._params_version.append(fw.params_version)
+            # compile (or load) the numba kernels before any socket is bound: a launcher
+            # waits for the ports, so a cold cache (first run after a clone: seconds) is
+            # not spent inside the clients' connect timeouts, at the first frame
+            _warm_up_kernels(cfg, self.firmwares[0].attitude_params())
+            for i, fw in enumerate(self.firmwares):
+                home_i = GeoPoint(*geodetic_from_ned(self.home_offset_ned_m[i], cfg.home))
                 tlog = cfg.log_dir / f"vehicle{i}.tlog" if cfg.log_dir else None
                 self.endpoints.append(
                     VehicleEndpoint(
