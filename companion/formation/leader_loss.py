@@ -17,7 +17,7 @@ On leader loss each member applies the configured :class:`LeaderLossAction`:
 from __future__ import annotations
 
 import enum
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -91,6 +91,19 @@ def elect_leader(
     """
     fresh = fresh_members(slot_order, own_id, peer_ages_s, timeout_s)
     return fresh[0] if fresh else None
+
+
+def first_fresh_member(
+    slot_order: Iterable[M], own_id: M, is_fresh: Callable[[M], bool]
+) -> M | None:
+    """:func:`elect_leader` that stops at the first fresh member: the first of
+    ``slot_order`` (ids without duplicates) that is ``own_id`` or for which
+    ``is_fresh(id)`` (its state younger than the timeout), or None. Costs O(position of
+    the leader in the order), not O(troop size)."""
+    for m in slot_order:
+        if m == own_id or is_fresh(m):
+            return m
+    return None
 
 
 def decide_on_leader_loss(

@@ -59,21 +59,19 @@ import numpy as np
 from companion.control.references import ReferenceSample, min_jerk
 from companion.formation.assignment import assign_slots
 from companion.formation.follower import PeerState, follower_reference
-from companion.formation.leader_loss import LeaderLossAction, elect_leader
+from companion.formation.known_peers import KnownPeers
+from companion.formation.leader_loss import LeaderLossAction, first_fresh_member
+from companion.formation.peer_frame import PeerFrame
 from companion.formation.plan import TroopPlan
-from companion.formation.separation import separation_correction
+from companion.formation.separation import separation_correction_rows
 from companion.formation.shapes import SHAPES, rotate_offsets_ned_m
-from uavcore.rotation import FloatArray
+from uavcore.rotation import FloatArray, as_vector
 
 LEADER_MARGIN_M = 1.0
 """The leader's separation term acts only this close to the protected region [m]: the
 followers give way (their full margin), so the leader's path is not pushed about."""
 STEER_BAND_M = 5.0
 """Beyond the separation reach, the approach steers round a peer over this band [m]."""
-ACC_ESTIMATE_LIMIT_M_S2 = 5.0
-"""Bound of a peer's acceleration estimated from its last two velocities [m/s^2]."""
-ACC_ESTIMATE_MAX_GAP_S = 0.5
-"""Samples farther apart than this [s] give no acceleration estimate (zero)."""
 
 
 MIN_JERK_PEAK_SPEED = 1.875
@@ -191,6 +189,7 @@ class TroopMember:
         self.spacing_m = plan.spec.spacing_m
         self.generation = 0
         self.slot_of_member = list(range(plan.n))
+        self._slot_order = list(range(plan.n))  # members by slot (slot_of_member sorted)
         self._member_off = plan.offsets(self.shape, self.spacing_m).copy()  # per member
         self._transition: _Transition | None = None
         self._mode = Mode.WAIT if member != 0 else Mode.LEAD
@@ -199,12 +198,11 @@ class TroopMember:
         self._mission_t = -1.0
         self._mission_t_at: float | None = None  # loop time of the last estimate
         self._hold_ned_m: FloatArray | None = None
-        self._lost: set[int] = set()
-        self._last_seen: dict[int, PeerView] = {}
+        self._lost = np.zeros(plan.n, dtype=bool)  # dropped from the election for good
+        self._known = KnownPeers(plan.n, member, plan.spec.leader_timeout_s)  # every peer heard
         self._next_event = 0
         self._leader: int | None = 0
         self._notes: list[str] = []
-        self._acc: dict[int, tuple[float, FloatArray, FloatArray]] = {}  # stamp, vel, acc
 
     # --- shapes -------------------------------------------------------------------------
 
@@ -242,6 +240,7 @@ class TroopMember:
         leader = self._leader if self._leader is not None else self.member
         a = assign_slots(cur, slots, leader_member=leader)
         self.slot_of_member = list(a.slot_of_member)
+        self._slot_order = sorted(range(self.plan.n), key=lambda m: self.slot_of_member[m])
         new = slots[np.array(a.slot_of_member)]
         travel = float(np.max(np.linalg.norm(new - cur, axis=1)))
         duration = transition_duration_s(travel, self.plan.spec.transition_s,
@@ -270,11 +269,12 @@ class TroopMember:
 
     # --- mission time -------------------------------------------------------------------
 
-    def _update_mission_time(self, t_s: float, leader: PeerView | None) -> None:
+    def _update_mission_time(self, t_s: float, leader: PeerView | None, age_s: float) -> None:
+        """Mission time [s] at loop time ``t_s`` [s]; ``leader``'s view is ``age_s`` old."""
         if self._mode is Mode.LEAD and self._mission_t0 is not None:
             self._mission_t = t_s - self._mission_t0
         elif leader is not None and leader.mission_t_s >= 0.0:
-            self._mission_t = leader.mission_t_s + leader.age_s
+            self._mission_t = leader.mission_t_s + age_s
         elif self._mission_t >= 0.0 and self._mission_t_at is not None:
             self._mission_t += t_s - self._mission_t_at
         self._mission_t_at = t_s
@@ -282,49 +282,62 @@ class TroopMember:
     # --- per tick -----------------------------------------------------------------------
 
     def step(self, t_s: float, own: OwnState, peers: Mapping[int, PeerView]) -> MemberOutput:
-        """This tick's reference and mode (see the module docstring)."""
+        """This tick's reference and mode (see the module docstring) from the peers'
+        views ``{member: view}`` (the own id and ids outside the troop are ignored)."""
+        self._known.ingest_views(t_s, peers)
+        return self._step(t_s, own)
+
+    def step_frame(self, t_s: float, own: OwnState, frame: PeerFrame) -> MemberOutput:
+        """:meth:`step` with the views as a :class:`PeerFrame` kept by the caller from tick
+        to tick: only the rows that changed since the last step are read one by one, so
+        a tick costs nearly the same whatever the troop size. Same result as :meth:`step`
+        given ``frame.mapping()``."""
+        self._known.ingest_frame(t_s, frame)
+        return self._step(t_s, own)
+
+    def _step(self, t_s: float, own: OwnState) -> MemberOutput:
         if self._t0 is None:
             self._t0 = t_s
             self._hold_ned_m = np.array(own.pos_ned_m, dtype=float)
-        peers = {k: v for k, v in peers.items() if k != self.member and 0 <= k < self.plan.n}
-        self._last_seen.update(peers)
-        for k, view in peers.items():
-            self._estimate_acc(k, t_s - view.age_s, view.vel_ned_m_s)
+        known = self._known
         spec = self.plan.spec
-        timeout = spec.leader_timeout_s
-        fresh = {k: v.age_s for k, v in peers.items() if v.age_s < timeout}
-        for k, v in self._last_seen.items():  # heard before, silent now: lost for good
-            if k not in fresh and k not in self._lost:
-                self._lost.add(k)
-                self._notes.append(f"member {k} lost (state {v.age_s:.1f} s old)")
-        order = sorted(range(self.plan.n), key=lambda m: self.slot_of_member[m])
+        for k in known.newly_stale(self._lost):  # heard before, silent now: lost for good
+            self._lost[k] = True
+            self._notes.append(f"member {k} lost (state {known.age_s(k):.1f} s old)")
+        order = self._slot_order
         slot0 = order[0]
         waited = t_s - self._t0
-        never = slot0 != self.member and slot0 not in self._last_seen
-        if never and waited > spec.leader_wait_s and slot0 not in self._lost:
-            self._lost.add(slot0)
+        never = slot0 != self.member and not known.heard(slot0)
+        if never and waited > spec.leader_wait_s and not self._lost[slot0]:
+            self._lost[slot0] = True
             self._notes.append(f"leader member {slot0} never heard in {waited:.0f} s")
+        slot0_view = known.view(slot0)
         mode = self._mode
         leader_id: int | None = slot0
         if mode in (Mode.HOLD, Mode.LAND, Mode.DONE):
             leader_id = None  # sticky
         elif slot0 == self.member:
             mode = Mode.LEAD
-        elif slot0 in self._lost:
+        elif self._lost[slot0]:
             action = LeaderLossAction(spec.on_leader_loss)
             if action is LeaderLossAction.PROMOTE:
-                rest = [m for m in order if m not in self._lost]
-                ages = {k: a for k, a in fresh.items() if k in rest}
-                leader_id = elect_leader(rest, self.member, ages, timeout)
+                lost = self._lost
+                rest = (m for m in order if not lost[m])
+                leader_id = first_fresh_member(rest, self.member, known.is_fresh)
                 mode = Mode.LEAD if leader_id == self.member else Mode.FOLLOW
             else:
                 mode = Mode.HOLD if action is LeaderLossAction.HOLD else Mode.LAND
                 leader_id = None
-        elif slot0 not in peers or (peers[slot0].mission_t_s < 0.0 and mode is Mode.WAIT):
+        elif slot0_view is None or (slot0_view.mission_t_s < 0.0 and mode is Mode.WAIT):
             mode = Mode.WAIT
         else:
             mode = Mode.FOLLOW
-        leader_view = peers.get(leader_id) if leader_id is not None else None
+        leader_view = None
+        leader_age_s = 0.0  # its age now (the view's own may be an earlier tick's)
+        if leader_id is not None:
+            leader_view = slot0_view if leader_id == slot0 else known.view(leader_id)
+            if leader_view is not None:
+                leader_age_s = known.age_s(leader_id)
         if mode is Mode.FOLLOW and leader_view is None:
             mode = Mode.WAIT if self._mode is Mode.WAIT else Mode.HOLD
         if mode is not self._mode:
@@ -345,12 +358,13 @@ class TroopMember:
         if new_leader != self._leader and self._mode is Mode.FOLLOW and mode is self._mode:
             self._notes.append(f"now following member {new_leader}")
         self._leader = new_leader
-        self._update_mission_time(t_s, leader_view if self._mode is not Mode.LEAD else None)
+        self._update_mission_time(t_s, leader_view if self._mode is not Mode.LEAD else None,
+                                  leader_age_s)  # fmt: skip
         if self._mode is Mode.LEAD:
             self._run_events(t_s)
         elif self._mode is Mode.FOLLOW and leader_view is not None:
             self._adopt_shape(t_s, leader_view)
-        target = self._target(t_s, own, leader_view)
+        target = self._target(t_s, own, leader_view, leader_age_s)
         ref, approaching = self._approach(own, target)
         ref, active = self._separate(own, ref)
         finished = self._finished(leader_view)
@@ -395,29 +409,17 @@ class TroopMember:
         while self._next_event < len(events) and events[self._next_event].t_s <= self._mission_t:
             self._next_event += 1
 
-    def _estimate_acc(self, member: int, stamp_s: float, vel: FloatArray) -> None:
-        """Peer acceleration [m/s^2] from the velocities of its last two samples."""
-        prev = self._acc.get(member)
-        v = np.array(vel, dtype=float)
-        if prev is None:
-            self._acc[member] = (stamp_s, v, np.zeros(3))
-            return
-        dt = stamp_s - prev[0]
-        if dt <= 1e-6:
-            return
-        a = (v - prev[1]) / dt if dt <= ACC_ESTIMATE_MAX_GAP_S else np.zeros(3)
-        norm = float(np.linalg.norm(a))
-        if norm > ACC_ESTIMATE_LIMIT_M_S2:
-            a *= ACC_ESTIMATE_LIMIT_M_S2 / norm
-        self._acc[member] = (stamp_s, v, a)
-
     def _own_offset(self, t_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Own offset, own offset rate and the leader's offset [m, m/s, m] (formation frame)."""
         off, rate = self._offsets_at(t_s)
         lead = self._leader if self._leader is not None else self.member
         return off[self.member], rate[self.member], off[lead]
 
-    def _target(self, t_s: float, own: OwnState, leader: PeerView | None) -> ReferenceSample:
+    def _target(
+        self, t_s: float, own: OwnState, leader: PeerView | None, age_s: float
+    ) -> ReferenceSample:
+        """The reference before approach and separation; ``leader``'s view is ``age_s``
+        [s] old."""
         frame = self.plan.spec.frame
         yaw = self.plan.yaw_rad
         if self._mode is Mode.LEAD:
@@ -428,8 +430,8 @@ class TroopMember:
                                    p.yaw_rad)  # fmt: skip
         if self._mode is Mode.FOLLOW and leader is not None:
             off, rate, lead_off = self._own_offset(t_s)
-            age = leader.age_s
-            a = self._acc.get(leader.member, (0.0, np.zeros(3), np.zeros(3)))[2]
+            age = age_s
+            a = self._known.acc_of(leader.member)
             pos = leader.pos_ned_m + leader.vel_ned_m_s * age + 0.5 * a * age * age
             yaw_l = leader.yaw_rad + leader.yaw_rate_rad_s * age
             state = PeerState(pos, leader.vel_ned_m_s + a * age, a, yaw_rad=yaw_l,
@@ -465,11 +467,11 @@ class TroopMember:
         reach inwards and fading out over STEER_BAND_M beyond it, so a member whose slot
         lies beyond a peer slides round it (keeping right when it heads straight at it)
         instead of stalling against the separation term or closing on the peer."""
-        if not self._last_seen:
-            return u
         p = np.asarray(own.pos_ned_m, dtype=float)
-        near = min(self._last_seen.values(), key=lambda v: float(np.linalg.norm(v.pos_ned_m - p)))
-        rel = near.pos_ned_m - p
+        near = self._known.nearest(p)
+        if near is None:
+            return u
+        rel = self._known.pos_of(near) - p
         dist = float(np.linalg.norm(rel))
         reach = self.plan.separation.activation_distance_m
         x = (reach + STEER_BAND_M - dist) / STEER_BAND_M  # 0 at reach + band, 1 at reach
@@ -489,20 +491,16 @@ class TroopMember:
         return v / norm
 
     def _separate(self, own: OwnState, ref: ReferenceSample) -> tuple[ReferenceSample, bool]:
-        timeout = self.plan.spec.leader_timeout_s
-        pos, vel = [], []
-        for v in self._last_seen.values():
-            if v.age_s < timeout:
-                pos.append(v.pos_ned_m + v.vel_ned_m_s * v.age_s)
-                vel.append(v.vel_ned_m_s)
-            else:
-                pos.append(v.pos_ned_m)
-                vel.append(np.zeros(3))
-        if not pos:
+        if not self._known.order:
             return ref, False
+        own_pos = as_vector(own.pos_ned_m, 3, "own_pos_ned_m")
+        own_vel = as_vector(own.vel_ned_m_s, 3, "own_vel")
+        pos, vel = self._known.extrapolated()
+        if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
+            raise ValueError("peer positions and velocities must be finite")
         # the followers give way; the leader only at the limit
         params = self._leader_separation if self._mode is Mode.LEAD else self.plan.separation
-        c = separation_correction(own.pos_ned_m, pos, params, own.vel_ned_m_s, vel)
+        c = separation_correction_rows(own_pos, pos, params, own_vel, vel)
         if not c.active:
             return ref, False
         return ReferenceSample(ref.pos_ned_m + c.dpos_ned_m, ref.vel_ned_m_s + c.dvel_ned_m_s,

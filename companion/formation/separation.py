@@ -151,12 +151,29 @@ def separation_correction(
             raise ValueError(f"peer velocities {pvel.shape} do not match positions {peers.shape}")
     if not (np.all(np.isfinite(peers)) and np.all(np.isfinite(pvel))):
         raise ValueError("peer positions and velocities must be finite")
+    return separation_correction_rows(pos, peers, p, vel, pvel)
+
+
+def separation_correction_rows(
+    pos: FloatArray,
+    peers: FloatArray,
+    p: SeparationParams,
+    vel: FloatArray,
+    pvel: FloatArray,
+) -> SeparationCorrection:
+    """:func:`separation_correction` on arrays the caller has checked: own position
+    ``pos`` [m] and velocity ``vel`` [m/s] (3,), peer positions ``peers`` [m] and
+    velocities ``pvel`` [m/s] (k, 3), all float64 and finite (nothing is copied or
+    checked here), parameters ``p``."""
+    # only peers near the activation distance can push (w = 0 beyond it): one vectorised
+    # distance test first, so a large fleet costs one numpy call, not one loop pass per peer
+    off = peers - pos
+    near = np.add.reduce(off * off, axis=1) < (p.activation_distance_m + 1e-6) ** 2
+    if not near.any():  # the usual case: exactly the zeros the loop below would give
+        return SeparationCorrection(np.zeros(3), np.zeros(3), np.zeros(3), active=False)
     push = np.zeros(3)
     vpush = np.zeros(3)
     active = False
-    # only peers near the activation distance can push (w = 0 beyond it): one vectorised
-    # distance test first, so a large fleet costs one numpy call, not one loop pass per peer
-    near = np.sum((peers - pos) ** 2, axis=1) < (p.activation_distance_m + 1e-6) ** 2
     for pj, vj in zip(peers[near], pvel[near], strict=True):
         rel = pos - pj
         d = float(np.linalg.norm(rel))

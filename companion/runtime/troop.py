@@ -20,19 +20,31 @@ the wait is only for the loopback delivery: every member sees the same samples a
 same ticks and a lockstep run repeats. With ``clock = "wall"`` (the field: separate
 autopilot clocks) the newest sample is used and its age is measured on the receive
 time (``time.monotonic()``).
+
+Cost per tick. The peers' views are kept from tick to tick in a
+:class:`~companion.formation.peer_frame.PeerFrame`: the link's peers are looked up
+again only when it has stored a sample since the last look (its ``rx_samples``
+counter; a link without that counter is looked up every tick) or when a sample held
+back as stamped at or after the tick may have become usable; a view is built only for
+a peer whose sample changed; the ages of all the views and the lockstep wait's test
+are a few numpy operations. A tick without a new sample thus costs nearly the same
+whatever the troop size.
 """
 
 from __future__ import annotations
 
+import bisect
 import csv
 import math
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TextIO
 
 import numpy as np
 
 from companion.formation.member import MemberOutput, Mode, OwnState, PeerView, TroopMember
+from companion.formation.peer_frame import MEMBER_IDS, PeerFrame
 from companion.formation.plan import TroopPlan
 from companion.formation.shapes import SHAPES
 from companion.link.telemetry import VehicleState
@@ -113,7 +125,8 @@ class TroopRuntime:
         self.stamp_ages = stamp_ages
         self.lockstep = lockstep
         self.period_ms = max(1, round(1000.0 / publish_hz))
-        self.views: dict[int, PeerView] = {}
+        self.frame = PeerFrame()
+        """The peers' views (by member id), kept from tick to tick."""
         self.last: MemberOutput | None = None
         self._tick: Tick | None = None
         self._next_publish_wall = -math.inf
@@ -123,6 +136,17 @@ class TroopRuntime:
         self.commands_accepted = 0
         self.commands_refused = 0
         self.samples_sent = 0
+        self._view_sample: dict[int, SwarmSample] = {}  # member -> sample of its view
+        self._view_time = np.zeros(MEMBER_IDS)  # stamp_ms, or received_wall_s (wall clock)
+        self._newest_ms: list[int] = []  # the peers' newest stamps [ms], sorted
+        self._scanned_rx: int | None = None  # the link's rx_samples at the last look-up
+        self._scanned_ms: int | None = None  # the tick stamp of that look-up [ms]
+        self._held_back = False  # a sample stamped at/after that tick (not usable then)
+
+    @property
+    def views(self) -> Mapping[int, PeerView]:
+        """This tick's views ``{member: view}`` (current ages; built on access)."""
+        return self.frame.mapping()
 
     def open(self, run_dir: Path) -> None:
         """Bind the swarm link (ConnectionError with the address when it cannot)."""
@@ -140,46 +164,81 @@ class TroopRuntime:
     # --- per tick -------------------------------------------------------------------------
 
     def begin_tick(self, tick: Tick) -> None:
-        """Receive, answer commands, and build the peers' views for ``tick``."""
+        """Receive, answer commands, and update the peers' views for ``tick``."""
         self._tick = tick
         self.link.poll(time.monotonic())
         if self.lockstep:
             self._wait_for_peers(tick)
         for cmd in self.link.take_commands():
             self._command(cmd, tick)
-        self.views = self._views(tick)
+        self._look_up(tick)
+        now = time.monotonic()
+        f = self.frame
+        if self.stamp_ages:
+            np.maximum(0.0, (tick.stamp_ms - self._view_time) / 1000.0, out=f.age_s)
+        else:
+            np.maximum(0.0, now - self._view_time, out=f.age_s)
 
     def _wait_for_peers(self, tick: Tick) -> None:
+        """Wait (up to LOCKSTEP_WAIT_S) until every live peer's newest sample is stamped
+        at or after the last publish time before ``tick``."""
         expected = ((tick.stamp_ms - 1) // self.period_ms) * self.period_ms
         timeout_ms = self.plan.spec.leader_timeout_s * 1000.0
         deadline = time.monotonic() + LOCKSTEP_WAIT_S
         while True:
-            missing = []
-            for sysid in self.link.peer_ids():
-                s = self.link.latest(sysid)
-                if s is None:
-                    continue
-                live = tick.stamp_ms - s.stamp_ms < timeout_ms
-                if live and s.stamp_ms < expected:
-                    missing.append(sysid)
+            self._look_up(tick)
+            # the newest stamp below `expected` is the live one if any is (the youngest)
+            newest = self._newest_ms
+            i = bisect.bisect_left(newest, expected)
+            missing = i > 0 and tick.stamp_ms - newest[i - 1] < timeout_ms
             remaining = deadline - time.monotonic()
             if not missing or remaining <= 0.0:
                 return
             self.link.wait(min(remaining, 0.02))
 
-    def _views(self, tick: Tick) -> dict[int, PeerView]:
-        views: dict[int, PeerView] = {}
-        now = time.monotonic()
-        for sysid in self.link.peer_ids():
-            s = self.link.latest(sysid, tick.stamp_ms if self.stamp_ages else None)
+    def _look_up(self, tick: Tick) -> None:
+        """Look the peers up in the link when their views may have changed (module
+        docstring): each one's newest stamp, and the sample of its view (the newest
+        stamped before ``tick`` with autopilot stamps, else the newest). A sample that
+        changed rewrites its member's row of the frame (the view is built from it when
+        asked for)."""
+        rx = self.link.counters.get("rx_samples")
+        last_ms = self._scanned_ms
+        due = (
+            rx is None
+            or rx != self._scanned_rx
+            or last_ms is None
+            or (self.stamp_ages and tick.stamp_ms != last_ms
+                and (self._held_back or tick.stamp_ms < last_ms))
+        )  # fmt: skip
+        if not due:
+            return
+        link = self.link
+        before = tick.stamp_ms if self.stamp_ages else None
+        claims: dict[int, SwarmSample] = {}  # member -> sample, in sysid order (the views')
+        held_back = False
+        newest = []
+        for sysid in link.peer_ids():
+            s = link.latest(sysid)
             if s is None:
                 continue
-            if self.stamp_ages:
-                age = max(0.0, (tick.stamp_ms - s.stamp_ms) / 1000.0)
-            else:
-                age = max(0.0, now - s.received_wall_s)
-            views[s.member] = _view(s, age)
-        return views
+            newest.append(s.stamp_ms)
+            if before is not None and s.stamp_ms >= before:
+                held_back = True
+                s = link.latest(sysid, before)
+                if s is None:
+                    continue
+            claims[s.member] = s
+        newest.sort()
+        self._newest_ms = newest
+        f = self.frame
+        for member, s in claims.items():
+            if self._view_sample.get(member) is not s:
+                self._view_sample[member] = s
+                self._view_time[member] = s.stamp_ms if self.stamp_ages else s.received_wall_s
+                f.put_source(member, s.pos_ned_m, s.vel_ned_m_s, s, _view)
+        f.set_present(list(claims))
+        self._scanned_rx, self._scanned_ms, self._held_back = rx, tick.stamp_ms, held_back
 
     def _command(self, cmd: ShapeCommand, tick: Tick) -> None:
         code, spacing = cmd.shape_code, cmd.spacing_m
@@ -201,7 +260,7 @@ class TroopRuntime:
         """The member's output for the current tick (mission phase only)."""
         assert self._tick is not None
         own = OwnState(state.pos_ned_m, state.vel_ned_m_s, float(state.euler_rad[2]))
-        out = self.member.step(self._tick.t_s, own, self.views)
+        out = self.member.step_frame(self._tick.t_s, own, self.frame)
         for line in out.notes:
             self.logs.event(self._tick.t_s, line)
         self.last = out
@@ -241,7 +300,8 @@ class TroopRuntime:
             self.samples_sent += 1
         if self._csv is not None and out is not None:
             r = out.reference.pos_ned_m
-            fresh = sum(1 for v in self.views.values() if v.age_s < self.plan.spec.leader_timeout_s)
+            f = self.frame
+            fresh = int(np.count_nonzero(f.age_s[f.order_idx] < self.plan.spec.leader_timeout_s))
             self._csv.writerow([
                 f"{tick.t_s:.3f}", tick.stamp_ms, phase_code, out.mode.name.lower(),
                 "" if out.leader is None else out.leader, f"{out.mission_t_s:.3f}", m.slot,
@@ -284,6 +344,7 @@ class TroopRuntime:
 
 
 def _view(s: SwarmSample, age_s: float) -> PeerView:
+    """The member's view of sample ``s``, ``age_s`` [s] old."""
     return PeerView(
         member=s.member,
         pos_ned_m=np.asarray(s.pos_ned_m, dtype=float),

@@ -14,6 +14,7 @@ from companion.formation.plan import troop_plan
 from companion.formation.shapes import SHAPES
 from companion.link.telemetry import VehicleState
 from companion.mission import load_mission
+from companion.runtime import troop
 from companion.runtime.clock import Tick
 from companion.runtime.logs import RunLogs
 from companion.runtime.troop import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, TroopRuntime
@@ -131,3 +132,66 @@ def test_publishes_on_the_lockstep_grid_and_views_use_earlier_samples(
     assert [s.stamp_ms for s in link.published] == [900, 1000, 1100]
     rt.begin_tick(_tick(1120, 99))
     assert rt.views[1].age_s == pytest.approx(0.12)  # stamped 1000, seen at 1120
+
+
+class CountingLink(FakeLink):
+    """A FakeLink that counts the samples it stores in ``rx_samples``, as SwarmLink does
+    (with it the runtime looks the peers up only after a change), and its look-ups."""
+
+    def __init__(self, counted: bool) -> None:
+        super().__init__()
+        if counted:
+            self.counters["rx_samples"] = 0
+        self.lookups = 0
+
+    def add(self, s: SwarmSample) -> None:
+        self.samples.setdefault(s.sysid, []).append(s)
+        if "rx_samples" in self.counters:
+            self.counters["rx_samples"] += 1
+
+    def latest(self, sysid: int, before_stamp_ms: int | None = None) -> SwarmSample | None:
+        self.lookups += 1
+        return super().latest(sysid, before_stamp_ms)
+
+
+Output = tuple[bytes, bytes, Mode, tuple[str, ...]]
+
+
+def _fly(tmp_path: Path, counted: bool) -> tuple[bytes, list[Output], int]:
+    """Member 1 following a leader and a third member (whose companion stops at 3 s),
+    samples arriving early (stamped at the tick: held back) and late."""
+    plan = troop_plan(load_mission(ROOT / "configs" / "missions" / "paper_free.toml"))
+    link = CountingLink(counted)
+    logs = RunLogs(tmp_path, "m1", echo=False)
+    rt = TroopRuntime(plan, 1, link, logs, stamp_ages=True, lockstep=True,  # type: ignore[arg-type]
+                      publish_hz=10.0)  # fmt: skip
+    rt.open(tmp_path)
+    outs: list[Output] = []
+    for k, t in enumerate(range(1000, 7000, 20)):
+        for m, ahead in ((0, 0), (2, 20)):  # member 2's samples come a tick early
+            stamp = t + ahead
+            if stamp % 100 == 0 and not (m == 2 and stamp > 3000):
+                x = 0.002 * (stamp - 1000)
+                link.add(_sample(m, stamp, [x - 10.0 * m, 10.0 * (m - 1), -10.0], x / 2.0))
+        rt.begin_tick(_tick(t, k))
+        out = rt.step(_state([-9.0, -8.0, -10.0], t))
+        r = out.reference
+        outs.append((r.pos_ned_m.tobytes(), r.vel_ned_m_s.tobytes(), out.mode, out.notes))
+        rt.end_tick(_state([-9.0, -8.0, -10.0], t), 6, 4)
+    rt.close()
+    logs.close()
+    return (tmp_path / "troop.csv").read_bytes(), outs, link.lookups
+
+
+def test_peers_are_looked_up_only_after_a_change_with_the_same_result(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(troop, "LOCKSTEP_WAIT_S", 0.0)  # the fake link never delivers late
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    csv_every, outs_every, lookups_every = _fly(tmp_path / "a", counted=False)
+    csv_changed, outs_changed, lookups_changed = _fly(tmp_path / "b", counted=True)
+    assert outs_changed == outs_every
+    assert csv_changed == csv_every
+    assert any("member 2 lost" in line for o in outs_every for line in o[3])
+    assert lookups_changed < lookups_every / 2  # the look-ups were skipped
