@@ -355,11 +355,19 @@ def test_ping_timesync_home_and_empty_mission(sitl_process) -> None:  # type: ig
 def test_two_vehicles_too_close_report_a_collision(sitl_process, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     sim = sitl_process(*SPEEDUP, "--spacing", "0.3", "--log-dir", str(tmp_path / "log"), vehicles=2)
     c = _client(sim, 0)
-    c.pump(until=lambda m: m.get_type() == "STATUSTEXT" and "Collision" in m.text, wall_s=5)
-    text = next(t for _, t in c.texts if "Collision" in t)
-    assert text == "Collision with vehicle 2"
-    assert c.latest["STATUSTEXT"].severity == mavlink2.MAV_SEVERITY_CRITICAL
+    c.pump(sim_s=1.0)
     sim.stop()
+    # The vehicles touch from the first frame on, which may come before any client listens
+    # (the world starts as soon as the ports are bound), so the wire check reads what
+    # vehicle 1's link sent from its tlog rather than from a client that may have missed it.
+    log = mavutil.mavlink_connection(str(tmp_path / "log" / "vehicle0.tlog"))
+    sent = []
+    while (m := log.recv_match(type="STATUSTEXT")) is not None:
+        sent.append(m)
+    log.close()
+    hits = [m for m in sent if "Collision" in m.text]
+    assert hits and hits[0].text == "Collision with vehicle 2"
+    assert hits[0].severity == mavlink2.MAV_SEVERITY_CRITICAL
     events = [json.loads(ln) for ln in (tmp_path / "log" / "events.jsonl").read_text().splitlines()]
     coll = [e for e in events if e["kind"] == "collision"]
     assert coll and coll[0]["vehicle"] == 0 and coll[0]["other"] == 1
