@@ -116,10 +116,17 @@ class BatteryModel:
         return self.state()
 
     def draw(self, dt_s: float, shaft_power_w: float) -> None:
-        """:meth:`update` without building the state (the firmware's per-step call)."""
+        """:meth:`update` without building the state (the firmware's per-step call).
+
+        The same arithmetic as ``open_circuit_voltage_v`` and ``remaining_frac``,
+        inlined (this runs per vehicle and frame).
+        """
         c = self.config
-        ocv = self.open_circuit_voltage_v()
-        p_elec = max(shaft_power_w, 0.0) / c.efficiency + ocv * c.avionics_current_a
+        frac = 1.0 - self.consumed_mah / c.capacity_mah
+        frac = frac if frac > 0.0 else 0.0  # max(0.0, frac), NaN included
+        ocv = c.cells * (c.v_cell_empty + (c.v_cell_full - c.v_cell_empty) * frac)
+        p_shaft = 0.0 if shaft_power_w < 0.0 else shaft_power_w  # max(shaft_power_w, 0.0)
+        p_elec = p_shaft / c.efficiency + ocv * c.avionics_current_a
         r = c.r_internal_ohm
         disc = ocv * ocv - 4.0 * p_elec * r
         v = 0.5 * (ocv + math.sqrt(disc)) if disc > 0.0 else 0.5 * ocv

@@ -178,6 +178,9 @@ class VehicleFirmware:
         self._rotor_speed_rad_s: np.ndarray | None = None
         self._shaft_power_w: float | None = None
         self._bat_level = 0
+        self._bat_thresholds: tuple[tuple[int, float], ...] = ()
+        self._land_thrust_max_norm = LAND_THRUST_FRAC * airframe.hover_thrust_norm
+        """landed needs the commanded thrust below this [0..1] (the airframe is frozen)"""
         self._cache_version = -1
         self._att_params: AttitudeParams | None = None
         self._pos_params: pos.PositionParams | None = None
@@ -264,7 +267,9 @@ class VehicleFirmware:
         self._auto_disarm(now_s)
         sp = self._setpoint(now_s, state, dt_s) if self._armed else None
         self._last_thrust_norm = 0.0 if sp is None else float(sp.thrust_norm)
-        events, self._events = tuple(self._events), []
+        events: tuple[StatusText, ...] = ()
+        if self._events:
+            events, self._events = tuple(self._events), []
         return FirmwareOutput(sp, events)
 
     def heartbeat(self) -> HeartbeatFields:
@@ -666,9 +671,7 @@ class VehicleFirmware:
             return
         vn, ve, vd = s.vel_ned_m_s.tolist()
         speed = math.sqrt(vn * vn + ve * ve + vd * vd)
-        low = not self._armed or self._last_thrust_norm < (
-            LAND_THRUST_FRAC * self.airframe.hover_thrust_norm
-        )
+        low = not self._armed or self._last_thrust_norm < self._land_thrust_max_norm
         if s.on_ground and low and speed < LAND_SPEED_MAX_M_S:
             self._ground_time_s += dt_s
         else:
@@ -755,29 +758,35 @@ class VehicleFirmware:
         cfg = self._battery_config()
         if hasattr(self, "battery_model") and cfg != self.battery_model.config:
             self.battery_model.reconfigure(cfg)
+        names = (
+            ((1, "BAT_LOW_THR"), (2, "BAT_CRIT_THR"), (3, "BAT_EMERGEN_THR"))
+            if self._px4
+            else ((1, "BATT_LOW_VOLT"), (2, "BATT_CRT_VOLT"))
+        )
+        self._bat_thresholds = tuple((lvl, self.params.get(name)) for lvl, name in names)
+        """(level, threshold) of the battery warnings: PX4 state of charge, ArduPilot [V]"""
 
     def _update_battery(self, dt_s: float) -> None:
-        d = self.airframe.rotor.drag_torque_coeff_n_m_s2
         if self._shaft_power_w is not None:
             p_w = self._shaft_power_w
         elif self._rotor_speed_rad_s is not None:
+            d = self.airframe.rotor.drag_torque_coeff_n_m_s2
             p_w = rotor_shaft_power_w(d, self._rotor_speed_rad_s)
         else:
+            d = self.airframe.rotor.drag_torque_coeff_n_m_s2
             t_rotor = self._last_thrust_norm * self.airframe.max_rotor_thrust_n
             omega = math.sqrt(max(t_rotor, 0.0) / self.airframe.rotor.thrust_coeff_n_s2)
             p_w = 4.0 * d * omega**3
         self.battery_model.draw(dt_s, p_w)
+        level = 0
         if self._px4:
             frac = self.battery_model.remaining_frac
-            level = 0
-            for lvl, name in ((1, "BAT_LOW_THR"), (2, "BAT_CRIT_THR"), (3, "BAT_EMERGEN_THR")):
-                if frac < self.params.get(name):
+            for lvl, thr in self._bat_thresholds:
+                if frac < thr:
                     level = lvl
         else:
             v = self.battery_model.open_circuit_voltage_v()
-            level = 0
-            for lvl, name in ((1, "BATT_LOW_VOLT"), (2, "BATT_CRT_VOLT")):
-                thr = self.params.get(name)
+            for lvl, thr in self._bat_thresholds:
                 if thr > 0.0 and v < thr:
                     level = lvl
         if level > self._bat_level:

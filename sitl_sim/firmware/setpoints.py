@@ -49,22 +49,45 @@ MAX_BODY_RATE_RAD_S = 20.0
 QUAT_UNIT_TOL = 1e-3
 """accepted | |q| - 1 |"""
 _RATE_BITS = (TYPE_MASK_ROLL_RATE_IGNORE, TYPE_MASK_PITCH_RATE_IGNORE, TYPE_MASK_YAW_RATE_IGNORE)
+_ALL_RATE_BITS = (
+    TYPE_MASK_ROLL_RATE_IGNORE | TYPE_MASK_PITCH_RATE_IGNORE | TYPE_MASK_YAW_RATE_IGNORE
+)
+_NORM_TIE_TOL = 1e-12
+"""| |q| - 1 | this close to QUAT_UNIT_TOL is decided with numpy's norm, as it always was"""
+
+
+def _unit_quat(msg: AttitudeTargetIn) -> tuple[tuple[float, float, float, float] | None, str]:
+    """The quaternion (w, x, y, z) if finite and of unit length (QUAT_UNIT_TOL), else None.
+
+    Scalar math (a 4-float norm through numpy costs microseconds); numpy's norm may sum
+    in another order, so a length within ``_NORM_TIE_TOL`` of the tolerance is decided
+    by ``np.linalg.norm`` itself: every quaternion gets the verdict it always got.
+    """
+    q = msg.q
+    if len(q) != 4:
+        return None, "quaternion not finite"
+    w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    if not (math.isfinite(w) and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        return None, "quaternion not finite"
+    off_unit = abs(math.sqrt(w * w + x * x + y * y + z * z) - 1.0)
+    if abs(off_unit - QUAT_UNIT_TOL) <= _NORM_TIE_TOL:
+        off_unit = abs(float(np.linalg.norm(np.array((w, x, y, z)))) - 1.0)
+    if off_unit > QUAT_UNIT_TOL:
+        return None, "non-unit quaternion"
+    return (w, x, y, z), ""
 
 
 def _quat(msg: AttitudeTargetIn) -> tuple[np.ndarray | None, str]:
-    q = np.array(msg.q, dtype=float)
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
-        return None, "quaternion not finite"
-    if abs(float(np.linalg.norm(q)) - 1.0) > QUAT_UNIT_TOL:
-        return None, "non-unit quaternion"
-    return q, ""
+    """``_unit_quat`` as an array (the ArduPilot target keeps one)."""
+    q, err = _unit_quat(msg)
+    return (None, err) if q is None else (np.array(q), "")
 
 
 def _rates(msg: AttitudeTargetIn) -> tuple[np.ndarray | None, bool, str]:
     """(rates with ignored axes 0 or None when all ignored, all_used, error)."""
-    used = [not msg.type_mask & b for b in _RATE_BITS]
-    if not any(used):
+    if msg.type_mask & _ALL_RATE_BITS == _ALL_RATE_BITS:
         return None, False, ""
+    used = [not msg.type_mask & b for b in _RATE_BITS]
     r = np.array(msg.body_rates_frd_rad_s, dtype=float)
     out = np.zeros(3)
     for i in range(3):
@@ -121,10 +144,12 @@ def decode_px4(
         if rates is None:
             return None, "attitude and rates both ignored"
         return Px4Decoded(RateSetpoint(rates, thrust), thrust), ""
-    q, err = _quat(msg)
+    q, err = _unit_quat(msg)
     if q is None:
         return None, err
-    return Px4Decoded(AttitudeSetpoint(q, thrust, rates_ff_frd_rad_s=rates), thrust), ""
+    if rates is None:
+        return Px4Decoded(AttitudeSetpoint.of_quaternion(list(q), thrust), thrust), ""
+    return Px4Decoded(AttitudeSetpoint(np.array(q), thrust, rates_ff_frd_rad_s=rates), thrust), ""
 
 
 @dataclass(frozen=True)

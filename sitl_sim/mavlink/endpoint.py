@@ -50,7 +50,8 @@ from sitl_sim.firmware.api import Firmware, Persona, Severity
 from sitl_sim.mavlink.counters import Count
 from sitl_sim.mavlink.framing import FrameEncoder
 from sitl_sim.mavlink.handlers import ClientInfo, MessageHandlers
-from sitl_sim.mavlink.signing import SigningConfig, SigningState
+from sitl_sim.mavlink.receive import decode_datagram
+from sitl_sim.mavlink.signing import SigningConfig, SigningState, Verdict
 from sitl_sim.mavlink.streams import (
     GCS_PROFILES,
     HEARTBEAT_ONLY_RATES_HZ,
@@ -58,7 +59,12 @@ from sitl_sim.mavlink.streams import (
     GcsProfile,
     StreamSchedule,
 )
-from sitl_sim.mavlink.telemetry import MAV_COMP_ID_AUTOPILOT1, TelemetryEncoder, TelemetrySnapshot
+from sitl_sim.mavlink.telemetry import (
+    MAV_COMP_ID_AUTOPILOT1,
+    Built,
+    TelemetryEncoder,
+    TelemetrySnapshot,
+)
 from sitl_sim.mavlink.tlog import TlogWriter
 from uavcore.geo import GeoPoint
 
@@ -380,24 +386,26 @@ class VehicleEndpoint:
         """
         if self._closed:
             return 0
-        dues = [link.streams.due(now_s) for link in self.links]
+        links = self.links
+        dues = [link.streams.due(now_s) for link in links]
         sent = 0
+        telemetry = self.telemetry
         if any(dues):
-            self.telemetry.begin(now_s, snap() if callable(snap) else snap)
+            telemetry.begin(now_s, snap() if callable(snap) else snap)
         else:
-            self.telemetry.hold(snap)
-        for link, due in zip(self.links, dues, strict=True):
+            telemetry.hold(snap)
+        for link, due in zip(links, dues, strict=True):
             for msgid in due:
                 try:
-                    msg = self.telemetry.build(msgid)
+                    built = telemetry.build_args(msgid)
                 except Exception:
                     log.exception("building message %d failed", msgid)
                     self.count(Count.HANDLER_ERROR)
                     continue
-                if msg is not None:
-                    self.send(link, msg, now_s)
+                if built is not None and self._send_built(link, built, now_s):
                     sent += 1
-            sent += self._drain_params(link, now_s)
+            if link.param_queue:
+                sent += self._drain_params(link, now_s)
         if flush:
             self.flush()
         return sent
@@ -429,6 +437,30 @@ class VehicleEndpoint:
             log.exception("cannot pack %s", msg.get_type())
             self.count(Count.HANDLER_ERROR)
             return
+        self._queue(link, frame, now_s)
+
+    def _send_built(self, link: Link, built: Built, now_s: float) -> bool:
+        """``send`` of the telemetry message ``built`` (class, constructor arguments).
+
+        Unsigned, framed from the arguments; signed, packed by pymavlink from the object.
+        Returns False (counted) when it cannot be packed.
+        """
+        enc = link.encoder
+        try:
+            if enc.signing.sign_outgoing:
+                frame = built[0](*built[1]).pack(enc)
+            else:
+                frame = link.framer.frame_args(built[0], built[1], enc.seq)
+        except Exception:
+            log.exception("cannot pack %s", built[0].msgname)
+            self.count(Count.HANDLER_ERROR)
+            return False
+        self._queue(link, frame, now_s)
+        return True
+
+    def _queue(self, link: Link, frame: bytes, now_s: float) -> None:
+        """Log ``frame`` (the next of ``link``'s sequence) and queue it for the peer."""
+        enc = link.encoder
         enc.seq = (enc.seq + 1) % 256
         if self.tlog is not None:
             self.tlog.write(now_s, frame)
@@ -495,14 +527,17 @@ class VehicleEndpoint:
         return handled
 
     def _handle_datagram(self, link: Link, data: bytes, addr: tuple[str, int], now_s: float) -> int:
-        link.reset_parser()
-        try:
-            msgs = link.parser.parse_buffer(data) or []
-        except Exception:
-            self.count(Count.BAD_FRAME)
-            return 0
-        if link.parser.buf_len() > 0:
-            self.count(Count.TRUNCATED)
+        # clean unsigned hot frames (the lockstep traffic) skip pymavlink's byte-wise parser
+        msgs = decode_datagram(data)
+        if msgs is None:
+            link.reset_parser()
+            try:
+                msgs = link.parser.parse_buffer(data) or []
+            except Exception:
+                self.count(Count.BAD_FRAME)
+                return 0
+            if link.parser.buf_len() > 0:
+                self.count(Count.TRUNCATED)
         handled = 0
         for msg in msgs:
             if self._accept(link, msg):
@@ -544,11 +579,12 @@ class VehicleEndpoint:
         src_sys = msg.get_srcSystem()
         src_comp = msg.get_srcComponent()
         verdict = self.signing.check(frame, msg_id, src_sys, src_comp)
-        if not verdict.accepted:
-            self.count(Count(verdict.value))
-            return False
-        if verdict.value == Count.UNSIGNED_ALLOWED:
-            self.count(Count.UNSIGNED_ALLOWED)
+        if verdict is not Verdict.OFF:
+            if not verdict.accepted:
+                self.count(Count(verdict.value))
+                return False
+            if verdict is Verdict.UNSIGNED_ALLOWED:
+                self.count(Count.UNSIGNED_ALLOWED)
         if src_sys == self.sysid and src_comp == MAV_COMP_ID_AUTOPILOT1:
             self.count(Count.OWN_ECHO)
             return False

@@ -8,6 +8,12 @@ precompiled layout (the class's own payload ``struct`` and ``operator.attrgetter
 of its fields in wire order) replaces pymavlink's per-call header object, bytearray
 building and per-field attribute reads.
 
+``FrameEncoder.frame_args(cls, args, seq)`` gives the frame of ``cls(*args)``
+without building that object (the telemetry path: about 0.7 us for ATTITUDE):
+``args`` are the class's constructor arguments, in its ``fieldnames`` order (the
+missing trailing ones take its defaults), put in wire order by an
+``operator.itemgetter`` (nothing at all when the orders agree).
+
 Frame (MAVLink 2, unsigned): magic 0xFD, payload length, incompat flags 0, compat
 flags 0, seq, sysid, compid, msgid (3 bytes little-endian), the payload with its
 trailing zero bytes removed (at least one byte is kept), then the CRC-16/MCRF4XX of
@@ -16,6 +22,7 @@ everything after the magic plus the message's ``crc_extra`` byte, little-endian.
 
 from __future__ import annotations
 
+import inspect
 import operator
 import struct
 from collections.abc import Callable, Sequence
@@ -35,7 +42,16 @@ _CHAR = ord("c")
 class _Layout:
     """How one message class is laid out on the wire."""
 
-    __slots__ = ("crc_extra", "msgid_hi", "msgid_lo", "payload", "values")
+    __slots__ = (
+        "arg_defaults",
+        "arg_values",
+        "crc_extra",
+        "msgid_hi",
+        "msgid_lo",
+        "name",
+        "payload",
+        "values",
+    )
 
     def __init__(self, cls: type[mavlink2.MAVLink_message]) -> None:
         self.payload: struct.Struct = cls.unpacker
@@ -43,6 +59,31 @@ class _Layout:
         self.msgid_lo = cls.id & 0xFFFF
         self.msgid_hi = cls.id >> 16
         self.values = _wire_values(cls)
+        self.arg_values = _wire_values_of_args(cls)
+        params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+        self.arg_defaults = tuple(p.default for p in params)
+        """the constructor's defaults (``Parameter.empty`` where none), fieldnames order"""
+        self.name: str = cls.msgname
+
+    def complete(self, args: Sequence[Any]) -> tuple[Any, ...]:
+        """``args`` with the constructor's defaults for the missing trailing ones.
+
+        Raises TypeError as the constructor would (too many, or a required one missing).
+        """
+        n, defaults = len(args), self.arg_defaults
+        if n > len(defaults):
+            raise TypeError(f"{self.name}: {n} arguments, at most {len(defaults)}")
+        rest = defaults[n:]
+        if any(d is inspect.Parameter.empty for d in rest):
+            raise TypeError(f"{self.name}: {n} arguments, a required one is missing")
+        return (*args, *rest)
+
+
+def _layout(cls: type[mavlink2.MAVLink_message]) -> _Layout:
+    lay = _LAYOUTS.get(cls)
+    if lay is None:
+        lay = _LAYOUTS[cls] = _Layout(cls)
+    return lay
 
 
 def _wire_values(cls: type[mavlink2.MAVLink_message]) -> Callable[[Any], Sequence[Any]]:
@@ -81,6 +122,49 @@ def _wire_values(cls: type[mavlink2.MAVLink_message]) -> Callable[[Any], Sequenc
     return values
 
 
+def _wire_values_of_args(
+    cls: type[mavlink2.MAVLink_message],
+) -> Callable[[Sequence[Any]], Sequence[Any]] | None:
+    """A function giving the payload values in wire order from ``cls``'s constructor
+    arguments (``cls.fieldnames`` order), arrays flattened; None when they are in wire
+    order already, with no array to flatten.
+
+    As ``frame``: a char array is one value (the bytes given), another array gives
+    all its elements (so a wrong length fails in ``struct.pack``).
+    """
+    names = list(cls.fieldnames)
+    picks: list[tuple[int, int]] = []  # (argument index, array length or 0)
+    for i, (name, n) in enumerate(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)):
+        picks.append((names.index(name), n if n and cls.native_format[i + 1] != _CHAR else 0))
+    if all(n == 0 for _, n in picks):
+        order = [j for j, _ in picks]
+        if order == list(range(len(names))):
+            return None
+        pick = operator.itemgetter(*order)
+        return pick if len(order) > 1 else lambda a: (pick(a),)
+
+    # runs of scalars become one itemgetter each, arrays are spliced in whole
+    ops: list[tuple[bool, Any]] = []  # (is_array, argument index or getter)
+    run: list[int] = []
+    for j, n in [*picks, (-1, 1)]:  # a sentinel array ends the last run
+        if n and run:
+            get = operator.itemgetter(*run)
+            ops.append((False, get if len(run) > 1 else lambda a, g=get: (g(a),)))
+            run = []
+        if n and j >= 0:
+            ops.append((True, j))
+        elif not n:
+            run.append(j)
+
+    def values(args: Sequence[Any]) -> list[Any]:
+        out: list[Any] = []
+        for is_array, op in ops:
+            out.extend(args[op] if is_array else op(args))
+        return out
+
+    return values
+
+
 _LAYOUTS: dict[type, _Layout] = {}
 
 
@@ -102,11 +186,26 @@ class FrameEncoder:
         Raises what ``msg.pack`` raises for the same message (``struct.error`` for a
         value out of its field's range, TypeError for a wrong type).
         """
-        cls = type(msg)
-        lay = _LAYOUTS.get(cls)
-        if lay is None:
-            lay = _LAYOUTS[cls] = _Layout(cls)
-        full = lay.payload.pack(*lay.values(msg))
+        lay = _LAYOUTS.get(type(msg)) or _layout(type(msg))
+        return self._frame(lay, lay.payload.pack(*lay.values(msg)), seq)
+
+    def frame_args(
+        self, cls: type[mavlink2.MAVLink_message], args: Sequence[Any], seq: int
+    ) -> bytes:
+        """The frame of ``cls(*args)`` with sequence number ``seq`` (0..255).
+
+        Missing trailing arguments take the constructor's defaults (the MAVLink 2
+        extension fields). Raises TypeError for arguments the constructor would
+        refuse, and what ``frame(cls(*args), seq)`` raises for a value out of its
+        field's range or of a wrong type (``struct.error``).
+        """
+        lay = _LAYOUTS.get(cls) or _layout(cls)
+        if len(args) != len(lay.arg_defaults):
+            args = lay.complete(args)
+        get = lay.arg_values
+        return self._frame(lay, lay.payload.pack(*(args if get is None else get(args))), seq)
+
+    def _frame(self, lay: _Layout, full: bytes, seq: int) -> bytes:
         payload = full.rstrip(b"\x00") or full[:1]
         core = (
             _HEADER_AFTER_MAGIC.pack(

@@ -325,11 +325,11 @@ class MessageHandlers:
         if not self._for_us(msg.target_system, msg.target_component):
             return
         ep = self.ep
-        q = tuple(float(x) for x in msg.q)
+        q = msg.q
         target = AttitudeTargetIn(
             time_boot_ms=int(msg.time_boot_ms),
             type_mask=int(msg.type_mask),
-            q=(q[0], q[1], q[2], q[3]),
+            q=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
             body_rates_frd_rad_s=(
                 float(msg.body_roll_rate),
                 float(msg.body_pitch_rate),

@@ -26,6 +26,7 @@ earliest due time, which keeps 50 vehicles x 2 links cheap.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from enum import StrEnum
 
@@ -211,27 +212,35 @@ class StreamSchedule:
         self.set_interval_s(msgid, 1.0 / rate_hz if rate_hz > 0.0 else 0.0)
 
     def due(self, now_s: float) -> list[int]:
-        """Message ids due at ``now_s`` [s]; advances their schedule."""
+        """Message ids due at ``now_s`` [s]; advances their schedule.
+
+        Only the due streams are touched; the others just take part in the next
+        earliest due time. The ids come in the order the streams were enabled.
+        """
         if now_s < self._last_now_s - _EPS_S:  # time went backwards (restart): resync
             for m in self._next_s:
                 self._next_s[m] = -1.0
             self._earliest_s = -1.0
         self._last_now_s = now_s
-        if now_s + _EPS_S < self._earliest_s:
+        limit = now_s + _EPS_S
+        if limit < self._earliest_s:
             return []
         out: list[int] = []
-        earliest = float("inf")
+        earliest = math.inf
         nxt = self._next_s
-        for m, iv in self._interval_s.items():
-            t = nxt[m]
+        interval = self._interval_s
+        for m, t in nxt.items():  # same keys, same order as _interval_s
             if t < 0.0:
                 t = now_s
-            if now_s + _EPS_S >= t:
+            if limit >= t:
                 out.append(m)
-                t += iv
-                if t <= now_s + _EPS_S:
-                    t = now_s + iv
-            nxt[m] = t
-            earliest = min(earliest, t)
+                t += interval[m]
+                if t <= limit:
+                    t = now_s + interval[m]
+                nxt[m] = t
+            elif t != t:
+                nxt[m] = t
+            if t < earliest:
+                earliest = t
         self._earliest_s = earliest
         return out

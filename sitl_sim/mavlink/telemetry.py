@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -155,57 +156,144 @@ def _finite(x: float, default: float = 0.0) -> float:
 
 
 def clamp_int(x: float, lo: int, hi: int, nan: int = 0) -> int:
-    """Round ``x`` to the nearest int within [lo, hi]; NaN gives ``nan``."""
-    if math.isnan(x):
+    """Round ``x`` to the nearest int within [lo, hi]; NaN gives ``nan``, +-inf the bound.
+
+    The comparisons with the bounds come before rounding (which raises on inf): since
+    ``lo`` and ``hi`` are integers and rounding is monotonic, ``round(x)`` is within
+    [lo, hi] exactly when ``lo < x < hi`` does not already decide it.
+    """
+    if x != x:
         return nan
-    if math.isinf(x):
-        return hi if x > 0 else lo
-    v = round(x)
-    return lo if v < lo else hi if v > hi else int(v)
+    if x >= hi:
+        return hi
+    if x <= lo:
+        return lo
+    return round(x)
 
 
 I32 = (-(2**31), 2**31 - 1)
+I32_MIN, I32_MAX = I32
 U16_MAX = 65535
+U32_MAX = 2**32 - 1
+U63_MAX = 2**63 - 1
 
 
 def time_boot_ms(now_s: float) -> int:
     """MAVLink time_boot_ms (uint32) of simulated time ``now_s`` [s]."""
-    return clamp_int(now_s * 1000.0, 0, 2**32 - 1)
+    return clamp_int(now_s * 1000.0, 0, U32_MAX)
 
 
 def time_usec(now_s: float) -> int:
     """Simulated microseconds since boot (uint64)."""
-    return clamp_int(now_s * 1e6, 0, 2**63 - 1)
+    return clamp_int(now_s * 1e6, 0, U63_MAX)
+
+
+_ASIN_1 = math.asin(1.0)
+_ASIN_M1 = math.asin(-1.0)
+
+
+def euler_zyx(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) [rad], Z-Y-X, of the quaternion (w, x, y, z), FRD to NED.
+
+    Pitch is NaN when its sine is not finite; the sine is clamped to [-1, 1] first.
+    """
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    s = 2.0 * (w * y - z * x)
+    if -1.0 <= s <= 1.0:
+        pitch = math.asin(s)
+    elif s > 1.0:
+        pitch = _ASIN_1 if s != math.inf else math.nan
+    elif s < -1.0:
+        pitch = _ASIN_M1 if s != -math.inf else math.nan
+    else:
+        pitch = math.nan
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
 
 
 def euler_from_quat(q: FloatArray) -> tuple[float, float, float]:
     """(roll, pitch, yaw) [rad], Z-Y-X, of a (w, x, y, z) quaternion FRD to NED."""
     w, x, y, z = (float(v) for v in q)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    s = 2.0 * (w * y - z * x)
-    pitch = math.asin(max(-1.0, min(1.0, s))) if math.isfinite(s) else math.nan
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
+    return euler_zyx(w, x, y, z)
+
+
+def _floats(x: object, n: int) -> list[float]:
+    """``x`` as ``n`` Python floats (raises as ``_vec`` for a wrong size)."""
+    return _vec(x, n).tolist()
 
 
 class _Frame:
-    """Quantities derived once per publish call and shared by the builders."""
+    """Quantities derived once per publish call and shared by the builders.
 
-    __slots__ = ("_euler", "_geo", "_home", "now_s", "snap")
+    The snapshot's vectors become Python floats, and the euler angles and geodetic
+    position are computed, on first use only: a malformed snapshot then raises in the
+    builders that read the bad field (the endpoint counts and skips those messages).
+    """
+
+    __slots__ = (
+        "_euler",
+        "_geo",
+        "_geo_int",
+        "_home",
+        "_pos",
+        "_q",
+        "_rates",
+        "_vel",
+        "now_s",
+        "snap",
+        "time_boot_ms",
+        "time_usec",
+    )
 
     def __init__(self, now_s: float, snap: TelemetrySnapshot, home: NedFrame) -> None:
         self.now_s = now_s
         self.snap = snap
+        self.time_boot_ms = time_boot_ms(now_s)
+        """MAVLink time_boot_ms of ``now_s`` [ms]"""
+        self.time_usec = time_usec(now_s)
+        """simulated time since boot [us]"""
         self._home = home
+        self._pos: list[float] | None = None
+        self._vel: list[float] | None = None
+        self._q: list[float] | None = None
+        self._rates: list[float] | None = None
         self._geo: tuple[float, float, float] | None = None
+        self._geo_int: tuple[int, int, int] | None = None
         self._euler: tuple[float, float, float] | None = None
+
+    @property
+    def pos_ned_m(self) -> list[float]:
+        """The snapshot's NED position [m], 3 floats."""
+        if self._pos is None:
+            self._pos = _floats(self.snap.pos_ned_m, 3)
+        return self._pos
+
+    @property
+    def vel_ned_m_s(self) -> list[float]:
+        """The snapshot's NED velocity [m/s], 3 floats."""
+        if self._vel is None:
+            self._vel = _floats(self.snap.vel_ned_m_s, 3)
+        return self._vel
+
+    @property
+    def q_frd_to_ned(self) -> list[float]:
+        """The snapshot's attitude quaternion (w, x, y, z), 4 floats."""
+        if self._q is None:
+            self._q = _floats(self.snap.q_frd_to_ned, 4)
+        return self._q
+
+    @property
+    def rates_frd_rad_s(self) -> list[float]:
+        """The snapshot's body rates FRD [rad/s], 3 floats."""
+        if self._rates is None:
+            self._rates = _floats(self.snap.rates_frd_rad_s, 3)
+        return self._rates
 
     @property
     def geo(self) -> tuple[float, float, float]:
         """(lat_deg, lon_deg, alt_m) of the vehicle."""
         if self._geo is None:
-            ned = _vec(self.snap.pos_ned_m, 3)
-            n, e, d = float(ned[0]), float(ned[1]), float(ned[2])
+            n, e, d = self.pos_ned_m
             if math.isfinite(n) and math.isfinite(e) and math.isfinite(d):
                 self._geo = self._home.geodetic(n, e, d)
             else:
@@ -213,20 +301,38 @@ class _Frame:
         return self._geo
 
     @property
+    def geo_int(self) -> tuple[int, int, int]:
+        """(lat [degE7], lon [degE7], alt [mm]) of the vehicle, clamped to int32."""
+        if self._geo_int is None:
+            lat, lon, alt = self.geo
+            self._geo_int = (
+                clamp_int(lat * 1e7, I32_MIN, I32_MAX),
+                clamp_int(lon * 1e7, I32_MIN, I32_MAX),
+                clamp_int(alt * 1000.0, I32_MIN, I32_MAX),
+            )
+        return self._geo_int
+
+    @property
     def euler(self) -> tuple[float, float, float]:
+        """(roll, pitch, yaw) [rad] of the attitude."""
         if self._euler is None:
-            self._euler = euler_from_quat(_vec(self.snap.q_frd_to_ned, 4))
+            w, x, y, z = self.q_frd_to_ned
+            self._euler = euler_zyx(w, x, y, z)
         return self._euler
 
 
-Builder = Callable[[_Frame], "mavlink2.MAVLink_message | None"]
+Built = tuple[type[mavlink2.MAVLink_message], tuple[Any, ...]]
+"""A message as its class and its constructor arguments (``cls(*args)`` builds it)."""
+Builder = Callable[[_Frame], Built | None]
 
 
 class TelemetryEncoder:
     """Builds telemetry messages for one vehicle from a snapshot and its firmware.
 
-    Usage per publish: ``begin(now_s, snap)`` then ``build(msgid)`` for each due id
-    (messages are cached per call, so both links share one object per id).
+    Usage per publish: ``begin(now_s, snap)`` then, for each due id, ``build(msgid)``
+    for the pymavlink message, or ``build_args(msgid)`` for its class and constructor
+    arguments (``FrameEncoder.frame_args`` frames them without building the object).
+    Both are cached per call, so both links share one build per id.
     """
 
     def __init__(self, sysid: int, persona: Persona, firmware: Firmware, home: GeoPoint) -> None:
@@ -237,6 +343,7 @@ class TelemetryEncoder:
         self._ned_frame = NedFrame(home)
         self._frame = _Frame(0.0, TelemetrySnapshot.at_rest(), self._ned_frame)
         self._cache: dict[int, mavlink2.MAVLink_message | None] = {}
+        self._args_cache: dict[int, Built | None] = {}
         self.last_snapshot = self._frame.snap
         self._held: Callable[[], TelemetrySnapshot] | None = None
         self._builders: dict[int, Builder] = {
@@ -276,6 +383,7 @@ class TelemetryEncoder:
             self._held = None
         self._frame = _Frame(now_s, self.last_snapshot, self._ned_frame)
         self._cache.clear()
+        self._args_cache.clear()
 
     def hold(self, snap: TelemetrySnapshot | Callable[[], TelemetrySnapshot]) -> None:
         """Make ``snap`` the latest snapshot without building anything (nothing was due).
@@ -293,16 +401,26 @@ class TelemetryEncoder:
         """The message ``msgid`` for the current frame, or None (unknown, or nothing to say)."""
         if msgid in self._cache:
             return self._cache[msgid]
-        builder = self._builders.get(msgid)
-        msg = builder(self._frame) if builder is not None else None
+        built = self.build_args(msgid)
+        msg = None if built is None else built[0](*built[1])
         self._cache[msgid] = msg
         return msg
 
+    def build_args(self, msgid: int) -> Built | None:
+        """``build(msgid)`` as (message class, constructor arguments), or None."""
+        cache = self._args_cache
+        if msgid in cache:
+            return cache[msgid]
+        builder = self._builders.get(msgid)
+        built = builder(self._frame) if builder is not None else None
+        cache[msgid] = built
+        return built
+
     # --- builders -------------------------------------------------------------------
 
-    def _heartbeat(self, f: _Frame) -> mavlink2.MAVLink_message:
+    def _heartbeat(self, f: _Frame) -> Built:
         hb = self.firmware.heartbeat()
-        return mavlink2.MAVLink_heartbeat_message(
+        return mavlink2.MAVLink_heartbeat_message, (
             MAV_TYPE_QUADROTOR,
             int(hb.autopilot) & 0xFF,
             int(hb.base_mode) & 0xFF,
@@ -311,13 +429,16 @@ class TelemetryEncoder:
             MAVLINK_VERSION,
         )
 
-    def _timesync_request(self, f: _Frame) -> mavlink2.MAVLink_message:
+    def _timesync_request(self, f: _Frame) -> Built:
         """A TIMESYNC request as PX4's onboard link sends (10.2): tc1 = 0, ts1 = our ns."""
-        return mavlink2.MAVLink_timesync_message(0, max(1, round(f.now_s * 1e9)))
+        return mavlink2.MAVLink_timesync_message, (
+            0,
+            max(1, round(f.now_s * 1e9)),
+        )
 
-    def _sys_status(self, f: _Frame) -> mavlink2.MAVLink_message:
+    def _sys_status(self, f: _Frame) -> Built:
         bat = self.firmware.battery()
-        return mavlink2.MAVLink_sys_status_message(
+        return mavlink2.MAVLink_sys_status_message, (
             SYS_STATUS_SENSORS,
             SYS_STATUS_SENSORS,
             SYS_STATUS_SENSORS,
@@ -333,27 +454,30 @@ class TelemetryEncoder:
             0,
         )
 
-    def _system_time(self, f: _Frame) -> mavlink2.MAVLink_message:
-        unix_us = clamp_int((SIM_EPOCH_UNIX_S + f.now_s) * 1e6, 0, 2**63 - 1)
-        return mavlink2.MAVLink_system_time_message(unix_us, time_boot_ms(f.now_s))
+    def _system_time(self, f: _Frame) -> Built:
+        unix_us = clamp_int((SIM_EPOCH_UNIX_S + f.now_s) * 1e6, 0, U63_MAX)
+        return mavlink2.MAVLink_system_time_message, (
+            unix_us,
+            f.time_boot_ms,
+        )
 
-    def _gps_raw_int(self, f: _Frame) -> mavlink2.MAVLink_message:
-        lat, lon, alt = f.geo
-        v = _vec(f.snap.vel_ned_m_s, 3)
-        ground_speed = math.hypot(float(v[0]), float(v[1]))
-        cog = math.degrees(math.atan2(float(v[1]), float(v[0]))) % 360.0
-        return mavlink2.MAVLink_gps_raw_int_message(
-            time_usec(f.now_s),
+    def _gps_raw_int(self, f: _Frame) -> Built:
+        lat, lon, alt = f.geo_int
+        vn, ve, _ = f.vel_ned_m_s
+        ground_speed = math.hypot(vn, ve)
+        cog = math.degrees(math.atan2(ve, vn)) % 360.0
+        return mavlink2.MAVLink_gps_raw_int_message, (
+            f.time_usec,
             3,  # GPS_FIX_TYPE_3D_FIX
-            clamp_int(lat * 1e7, *I32),
-            clamp_int(lon * 1e7, *I32),
-            clamp_int(alt * 1000.0, *I32),
+            lat,
+            lon,
+            alt,
             70,  # eph (HDOP x 100)
             100,  # epv (VDOP x 100)
             clamp_int(ground_speed * 100.0, 0, 65534, nan=U16_MAX),
             clamp_int(cog * 100.0, 0, 35999, nan=U16_MAX) if ground_speed > 0.1 else U16_MAX,
             12,  # satellites visible
-            clamp_int(alt * 1000.0, *I32),  # alt_ellipsoid (geo treats alt as ellipsoidal)
+            alt,  # alt_ellipsoid (geo treats alt as ellipsoidal)
             500,  # h_acc [mm]
             800,  # v_acc [mm]
             150,  # vel_acc [mm/s]
@@ -361,84 +485,95 @@ class TelemetryEncoder:
             0,
         )
 
-    def _attitude(self, f: _Frame) -> mavlink2.MAVLink_message:
+    def _attitude(self, f: _Frame) -> Built:
         r, p, y = f.euler
-        w = _vec(f.snap.rates_frd_rad_s, 3)
-        return mavlink2.MAVLink_attitude_message(
-            time_boot_ms(f.now_s), r, p, y, float(w[0]), float(w[1]), float(w[2])
+        w = f.rates_frd_rad_s
+        return mavlink2.MAVLink_attitude_message, (
+            f.time_boot_ms,
+            r,
+            p,
+            y,
+            w[0],
+            w[1],
+            w[2],
         )
 
-    def _attitude_quaternion(self, f: _Frame) -> mavlink2.MAVLink_message:
-        q = _vec(f.snap.q_frd_to_ned, 4)
-        w = _vec(f.snap.rates_frd_rad_s, 3)
-        return mavlink2.MAVLink_attitude_quaternion_message(
-            time_boot_ms(f.now_s),
-            float(q[0]),
-            float(q[1]),
-            float(q[2]),
-            float(q[3]),
-            float(w[0]),
-            float(w[1]),
-            float(w[2]),
+    def _attitude_quaternion(self, f: _Frame) -> Built:
+        q = f.q_frd_to_ned
+        w = f.rates_frd_rad_s
+        return mavlink2.MAVLink_attitude_quaternion_message, (
+            f.time_boot_ms,
+            q[0],
+            q[1],
+            q[2],
+            q[3],
+            w[0],
+            w[1],
+            w[2],
             (0.0, 0.0, 0.0, 0.0),
         )
 
-    def _local_position_ned(self, f: _Frame) -> mavlink2.MAVLink_message:
-        p = _vec(f.snap.pos_ned_m, 3)
-        v = _vec(f.snap.vel_ned_m_s, 3)
-        return mavlink2.MAVLink_local_position_ned_message(
-            time_boot_ms(f.now_s),
-            float(p[0]),
-            float(p[1]),
-            float(p[2]),
-            float(v[0]),
-            float(v[1]),
-            float(v[2]),
+    def _local_position_ned(self, f: _Frame) -> Built:
+        p = f.pos_ned_m
+        v = f.vel_ned_m_s
+        return mavlink2.MAVLink_local_position_ned_message, (
+            f.time_boot_ms,
+            p[0],
+            p[1],
+            p[2],
+            v[0],
+            v[1],
+            v[2],
         )
 
-    def _global_position_int(self, f: _Frame) -> mavlink2.MAVLink_message:
-        lat, lon, alt = f.geo
-        p = _vec(f.snap.pos_ned_m, 3)
-        v = _vec(f.snap.vel_ned_m_s, 3)
-        yaw_deg = math.degrees(f.euler[2]) % 360.0 if math.isfinite(f.euler[2]) else math.nan
-        return mavlink2.MAVLink_global_position_int_message(
-            time_boot_ms(f.now_s),
-            clamp_int(lat * 1e7, *I32),
-            clamp_int(lon * 1e7, *I32),
-            clamp_int(alt * 1000.0, *I32),
-            clamp_int(-float(p[2]) * 1000.0, *I32),
-            clamp_int(float(v[0]) * 100.0, -32768, 32767),
-            clamp_int(float(v[1]) * 100.0, -32768, 32767),
-            clamp_int(float(v[2]) * 100.0, -32768, 32767),
+    def _global_position_int(self, f: _Frame) -> Built:
+        lat, lon, alt = f.geo_int
+        down = f.pos_ned_m[2]
+        vn, ve, vd = f.vel_ned_m_s
+        yaw = f.euler[2]
+        yaw_deg = math.degrees(yaw) % 360.0 if math.isfinite(yaw) else math.nan
+        return mavlink2.MAVLink_global_position_int_message, (
+            f.time_boot_ms,
+            lat,
+            lon,
+            alt,
+            clamp_int(-down * 1000.0, I32_MIN, I32_MAX),
+            clamp_int(vn * 100.0, -32768, 32767),
+            clamp_int(ve * 100.0, -32768, 32767),
+            clamp_int(vd * 100.0, -32768, 32767),
             clamp_int(yaw_deg * 100.0, 0, 35999, nan=U16_MAX),
         )
 
-    def _servo_output_raw(self, f: _Frame) -> mavlink2.MAVLink_message:
-        pwm = np.asarray(f.snap.servo_pwm_us, dtype=float).ravel()[:16]
-        raw = [clamp_int(float(x), 0, 65535) for x in pwm] + [0] * (16 - pwm.size)
-        return mavlink2.MAVLink_servo_output_raw_message(time_usec(f.now_s) & 0xFFFFFFFF, 0, *raw)
+    def _servo_output_raw(self, f: _Frame) -> Built:
+        pwm: list[float] = np.asarray(f.snap.servo_pwm_us, dtype=float).ravel()[:16].tolist()
+        raw = [clamp_int(x, 0, 65535) for x in pwm] + [0] * (16 - len(pwm))
+        return mavlink2.MAVLink_servo_output_raw_message, (
+            f.time_usec & 0xFFFFFFFF,
+            0,
+            *raw,
+        )
 
-    def _vfr_hud(self, f: _Frame) -> mavlink2.MAVLink_message:
-        v = _vec(f.snap.vel_ned_m_s, 3)
-        gs = math.hypot(float(v[0]), float(v[1]))
+    def _vfr_hud(self, f: _Frame) -> Built:
+        vn, ve, vd = f.vel_ned_m_s
+        gs = math.hypot(vn, ve)
         yaw_deg = math.degrees(f.euler[2]) % 360.0 if math.isfinite(f.euler[2]) else 0.0
         act = np.asarray(f.snap.actuator_norm, dtype=float).ravel()
         throttle = float(np.mean(act[:4])) * 100.0 if act.size else 0.0
-        return mavlink2.MAVLink_vfr_hud_message(
+        return mavlink2.MAVLink_vfr_hud_message, (
             _finite(gs),
             _finite(gs),
             clamp_int(yaw_deg, 0, 359),
             clamp_int(throttle, 0, 100),
             _finite(f.geo[2]),
-            _finite(-float(v[2])),
+            _finite(-vd),
         )
 
-    def _attitude_target(self, f: _Frame) -> mavlink2.MAVLink_message | None:
+    def _attitude_target(self, f: _Frame) -> Built | None:
         t = self.firmware.last_attitude_target()
         if t is None:
             return None
-        return mavlink2.MAVLink_attitude_target_message(
-            time_boot_ms(f.now_s),
+        return mavlink2.MAVLink_attitude_target_message, (
+            f.time_boot_ms,
             int(t.type_mask) & 0xFF,
             [float(x) for x in t.q],
             float(t.body_rates_frd_rad_s[0]),
@@ -447,13 +582,13 @@ class TelemetryEncoder:
             float(t.thrust),
         )
 
-    def _battery_status(self, f: _Frame) -> mavlink2.MAVLink_message:
+    def _battery_status(self, f: _Frame) -> Built:
         bat = self.firmware.battery()
         cells = max(1, min(14, int(bat.cells))) if bat.cells > 0 else 1
         cell_mv = clamp_int(bat.voltage_v / cells * 1000.0, 0, 65534, nan=65535)
         volts = [cell_mv if i < cells else U16_MAX for i in range(10)]
         ext = [cell_mv if 10 + i < cells else 0 for i in range(4)]
-        return mavlink2.MAVLink_battery_status_message(
+        return mavlink2.MAVLink_battery_status_message, (
             0,
             1,  # MAV_BATTERY_FUNCTION_ALL
             1,  # MAV_BATTERY_TYPE_LIPO
@@ -470,12 +605,12 @@ class TelemetryEncoder:
             0,
         )
 
-    def _home_position(self, f: _Frame) -> mavlink2.MAVLink_message:
+    def _home_position(self, f: _Frame) -> Built:
         h = self.home
-        return mavlink2.MAVLink_home_position_message(
-            clamp_int(h.lat_deg * 1e7, *I32),
-            clamp_int(h.lon_deg * 1e7, *I32),
-            clamp_int(h.alt_m * 1000.0, *I32),
+        return mavlink2.MAVLink_home_position_message, (
+            clamp_int(h.lat_deg * 1e7, I32_MIN, I32_MAX),
+            clamp_int(h.lon_deg * 1e7, I32_MIN, I32_MAX),
+            clamp_int(h.alt_m * 1000.0, I32_MIN, I32_MAX),
             0.0,
             0.0,
             0.0,
@@ -483,26 +618,28 @@ class TelemetryEncoder:
             0.0,
             0.0,
             0.0,
-            time_usec(f.now_s),
+            f.time_usec,
         )
 
-    def _extended_sys_state(self, f: _Frame) -> mavlink2.MAVLink_message:
-        return mavlink2.MAVLink_extended_sys_state_message(
+    def _extended_sys_state(self, f: _Frame) -> Built:
+        return mavlink2.MAVLink_extended_sys_state_message, (
             0,  # MAV_VTOL_STATE_UNDEFINED (multicopter)
             int(self.firmware.landed_state()) & 0xFF,
         )
 
-    def _actuator_output_status(self, f: _Frame) -> mavlink2.MAVLink_message:
-        act = np.asarray(f.snap.actuator_norm, dtype=float).ravel()[:32]
-        values = [float(x) for x in act] + [0.0] * (32 - act.size)
-        return mavlink2.MAVLink_actuator_output_status_message(
-            time_usec(f.now_s), (1 << act.size) - 1, values
+    def _actuator_output_status(self, f: _Frame) -> Built:
+        act: list[float] = np.asarray(f.snap.actuator_norm, dtype=float).ravel()[:32].tolist()
+        values = act + [0.0] * (32 - len(act))
+        return mavlink2.MAVLink_actuator_output_status_message, (
+            f.time_usec,
+            (1 << len(act)) - 1,
+            values,
         )
 
-    def _autopilot_version(self, f: _Frame) -> mavlink2.MAVLink_message:
+    def _autopilot_version(self, f: _Frame) -> Built:
         px4 = self.persona == Persona.PX4
         uid = 0x5157_0000_0000_0000 | self.sysid  # "QW" + sysid: unique per vehicle
-        return mavlink2.MAVLink_autopilot_version_message(
+        return mavlink2.MAVLink_autopilot_version_message, (
             PX4_CAPABILITIES if px4 else ARDUPILOT_CAPABILITIES,
             PX4_SW_VERSION if px4 else ARDUPILOT_SW_VERSION,
             0,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 import random
 import struct
@@ -46,6 +47,11 @@ def random_message(rng: random.Random, cls: type[Any], p_zero: float = 0.3) -> A
 
     Each number is zero with probability ``p_zero`` (1: an all-zero message).
     """
+    return cls(*random_args(rng, cls, p_zero))
+
+
+def random_args(rng: random.Random, cls: type[Any], p_zero: float = 0.3) -> list[Any]:
+    """Random constructor arguments of ``cls`` (see ``random_message``)."""
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
     args: list[Any] = []
     for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
@@ -57,7 +63,7 @@ def random_message(rng: random.Random, cls: type[Any], p_zero: float = 0.3) -> A
             args.append([_random_scalar(rng, ftype, p_zero) for _ in range(n)])
         else:
             args.append(_random_scalar(rng, ftype, p_zero))
-    return cls(*args)
+    return args
 
 
 def pymavlink_frame(msg: Any, sysid: int, compid: int, seq: int) -> bytes:
@@ -71,13 +77,27 @@ def test_every_dialect_message_matches_pymavlink(msgid: int) -> None:
     cls = mavlink2.mavlink_map[msgid]
     rng = random.Random(msgid)
     enc = FrameEncoder(rng.randint(1, 255), rng.randint(0, 255))
+    n_required = sum(
+        p.default is inspect.Parameter.empty
+        for p in list(inspect.signature(cls.__init__).parameters.values())[1:]
+    )
     for k in range(20):
-        msg = random_message(rng, cls)
+        args = random_args(rng, cls)
+        msg = cls(*args)
         seq = (250 + k) % 256  # wraps
         want = pymavlink_frame(msg, enc.sysid, enc.compid, seq)
         assert enc.frame(msg, seq) == want, (cls.msgname, k)
+        assert enc.frame_args(cls, args, seq) == want, (cls.msgname, k)
+        short = args[: rng.randint(n_required, len(args))]  # extensions left to defaults
+        want_short = pymavlink_frame(cls(*short), enc.sysid, enc.compid, seq)
+        assert enc.frame_args(cls, tuple(short), seq) == want_short, (cls.msgname, k)
     zeros = random_message(rng, cls, p_zero=1.0)  # an all-zero payload keeps one byte
     assert enc.frame(zeros, 0) == pymavlink_frame(zeros, enc.sysid, enc.compid, 0)
+    with pytest.raises(TypeError):
+        enc.frame_args(cls, [*random_args(rng, cls), 0], 0)  # one too many
+    if n_required:
+        with pytest.raises(TypeError):
+            enc.frame_args(cls, random_args(rng, cls)[: n_required - 1], 0)
 
 
 def test_out_of_range_value_raises_like_pymavlink() -> None:
@@ -86,6 +106,11 @@ def test_out_of_range_value_raises_like_pymavlink() -> None:
         msg.pack(mavlink2.MAVLink(None))
     with pytest.raises(struct.error):
         FrameEncoder(1, 1).frame(msg, 0)
+    with pytest.raises(struct.error):
+        FrameEncoder(1, 1).frame_args(type(msg), (2, 12, 300, 0, 3, 3), 0)
+    att = mavlink2.MAVLink_attitude_target_message
+    with pytest.raises(struct.error):  # a 5-element quaternion: as frame(), not packed
+        FrameEncoder(1, 1).frame_args(att, (0, 0, [1.0, 0.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.5), 0)
 
 
 def _random_snapshot(rng: np.random.Generator, t: float) -> TelemetrySnapshot:
@@ -117,7 +142,11 @@ def test_streamed_messages_match_pymavlink(persona: Persona) -> None:
         for msgid in ids:
             msg = tel.build(msgid)
             assert msg is not None, msgid
-            assert enc.frame(msg, seq) == pymavlink_frame(msg, 42, 1, seq), (msg.get_type(), seq)
+            want = pymavlink_frame(msg, 42, 1, seq)
+            assert enc.frame(msg, seq) == want, (msg.get_type(), seq)
+            built = tel.build_args(msgid)
+            assert built is not None and built[0] is type(msg)
+            assert enc.frame_args(built[0], built[1], seq) == want, (msg.get_type(), seq)
             seq = (seq + 1) % 256
 
 
@@ -125,6 +154,7 @@ def test_endpoint_frames_are_pymavlink_frames(monkeypatch: pytest.MonkeyPatch) -
     """Everything an endpoint sends unsigned (streams, replies, texts) packs as pymavlink."""
     checked: list[str] = []
     fast = FrameEncoder.frame
+    fast_args = FrameEncoder.frame_args
 
     def both(self: FrameEncoder, msg: Any, seq: int) -> bytes:
         out = fast(self, msg, seq)
@@ -132,7 +162,15 @@ def test_endpoint_frames_are_pymavlink_frames(monkeypatch: pytest.MonkeyPatch) -
         checked.append(msg.get_type())
         return out
 
+    def both_args(self: FrameEncoder, cls: Any, args: Any, seq: int) -> bytes:
+        out = fast_args(self, cls, args, seq)
+        msg = cls(*args)
+        assert out == pymavlink_frame(msg, self.sysid, self.compid, seq), msg.get_type()
+        checked.append(msg.get_type())
+        return out
+
     monkeypatch.setattr(FrameEncoder, "frame", both)
+    monkeypatch.setattr(FrameEncoder, "frame_args", both_args)
     h = Harness()
     try:
         h.hello()

@@ -135,3 +135,66 @@ def test_ardupilot_streams_by_default_and_px4_ignores_data_stream() -> None:
         assert got["ATTITUDE"] >= 80 and h.ep.counters["ignored"] == 1
     finally:
         h.close()
+
+
+# --- the scheduler against a frozen copy of its first version -------------------------
+class _ReferenceSchedule(StreamSchedule):
+    """``StreamSchedule`` with ``due`` as it was before it touched only the due streams."""
+
+    def due(self, now_s: float) -> list[int]:
+        eps = 1e-9
+        if now_s < self._last_now_s - eps:
+            for m in self._next_s:
+                self._next_s[m] = -1.0
+            self._earliest_s = -1.0
+        self._last_now_s = now_s
+        if now_s + eps < self._earliest_s:
+            return []
+        out: list[int] = []
+        earliest = float("inf")
+        nxt = self._next_s
+        for m, iv in self._interval_s.items():
+            t = nxt[m]
+            if t < 0.0:
+                t = now_s
+            if now_s + eps >= t:
+                out.append(m)
+                t += iv
+                if t <= now_s + eps:
+                    t = now_s + iv
+            nxt[m] = t
+            earliest = min(earliest, t)
+        self._earliest_s = earliest
+        return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_due_matches_the_reference_under_random_changes(seed: int) -> None:
+    """Same ids, order and due times: rate changes, disables, resets, jumps back in time."""
+    import random
+
+    rng = random.Random(seed)
+    new, old = StreamSchedule(PX4_ONBOARD_RATES_HZ), _ReferenceSchedule(PX4_ONBOARD_RATES_HZ)
+    ids = [*PX4_ONBOARD_RATES_HZ, mavlink2.MAVLINK_MSG_ID_VFR_HUD]
+    now = 0.0
+    for _ in range(6000):
+        r = rng.random()
+        if r < 0.02:
+            mid, hz = rng.choice(ids), rng.choice([0.0, 0.5, 4.0, 50.0, 250.0, 2000.0])
+            new.set_rate_hz(mid, hz)
+            old.set_rate_hz(mid, hz)
+        elif r < 0.03:
+            mid = rng.choice(ids)
+            new.set_interval_s(mid, None)
+            old.set_interval_s(mid, None)
+        elif r < 0.032:
+            new.reset_to(PX4_GCS_SITL_RATES_HZ)
+            old.reset_to(PX4_GCS_SITL_RATES_HZ)
+        if r > 0.998:
+            now = max(0.0, now - rng.uniform(0.0, 5.0))  # restart: time goes back
+        elif r > 0.99:
+            now += rng.uniform(0.0, 3.0)  # a jump forward
+        else:
+            now = round(now + rng.choice([0.004, 0.004, 0.02, 0.001, 0.0]), 9)
+        assert new.due(now) == old.due(now), now
+        assert new._next_s == old._next_s and new._earliest_s == old._earliest_s

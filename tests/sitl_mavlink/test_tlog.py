@@ -71,3 +71,30 @@ def test_tlog_identical_across_runs(tmp_path: Path) -> None:
             h.close()
         blobs.append(path.read_bytes())
     assert blobs[0] == blobs[1] and len(blobs[0]) > 1000
+
+
+def test_buffered_records_are_the_per_frame_records(tmp_path: Path) -> None:
+    """Same file bytes as one timestamp + frame write per record, flushes anywhere."""
+    import random
+    import struct
+
+    from sitl_sim.mavlink.tlog import BUFFER_BYTES, TlogWriter
+
+    rng = random.Random(4)
+    w = TlogWriter(tmp_path / "a.tlog")
+    want = bytearray()
+    epoch_us = round(SIM_EPOCH_UNIX_S * 1e6)
+    now = 0.0
+    for k in range(20000):
+        if rng.random() < 0.3:
+            now = rng.choice([now + 0.004, now + 1e-7, -1.0, 0.0, -0.0, now, 1e6 + k * 1e-6])
+        frame = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 60)))
+        w.write(now, frame)
+        want += struct.pack(">Q", epoch_us + max(0, round(now * 1e6))) + frame
+        if rng.random() < 0.001:
+            w.flush()
+            assert (tmp_path / "a.tlog").read_bytes() == want  # readable mid-run
+    assert len(want) > 2 * BUFFER_BYTES and w.frames == 20000
+    w.close()
+    w.write(1.0, b"late")  # after close: ignored
+    assert (tmp_path / "a.tlog").read_bytes() == want
