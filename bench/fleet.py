@@ -12,7 +12,9 @@ Prints (issue 7, item 5):
     process per vehicle with the SITL's full default telemetry; the last N whose in-flight
     factor is >= 1 (lockstep runs as fast as the processes allow, so >= 1 means the
     fleet can keep up with the wall clock once flying; start-up of N processes, ~0.5 s
-    of CPU each, is printed in the whole-run column);
+    of CPU each, is printed in the whole-run column); then that N once more with the
+    real-time clock, as a check that the fleet flies it at 1x (the SITL's kept factor,
+    every companion's exit code);
 (c) memory per companion process: resident set size (VmRSS) of every companion, sampled
     every 0.2 s during the runs; median of the per-process peaks.
 
@@ -152,10 +154,10 @@ def cpu_line(tag: str, sampler: ProcSampler, sim_s: float) -> str:
 
 
 def one_run(
-    mission: Path, out: Path, vehicles: int | None, timeout_s: float
+    mission: Path, out: Path, vehicles: int | None, timeout_s: float, clock: str = "lockstep"
 ) -> tuple[FleetOutcome, ProcSampler]:
-    """One lockstep fleet run, with its processes sampled."""
-    plan = prepare_run(mission, out, ClockChoice("lockstep"), vehicles)
+    """One fleet run (lockstep unless ``clock`` says "realtime"), its processes sampled."""
+    plan = prepare_run(mission, out, ClockChoice(clock), vehicles)
     with ProcSampler() as sampler:
         o = run_fleet(plan, timeout_s, quiet=True)
     return o, sampler
@@ -228,6 +230,14 @@ def main() -> int:
                 break
         print(f"(b) largest fleet at >= 1.0x real time in flight (lockstep, one companion per "
               f"vehicle): {best} vehicles (target >= 50)")  # fmt: skip
+        if best:
+            o, sampler = one_run(mission, tmpd / "realtime", best, 600.0 + 30.0 * best,
+                                 clock="realtime")  # fmt: skip
+            ok = all(c == 0 for c in o.member_codes)
+            print(f"(b) check, {best} vehicles with the real-time clock: the SITL kept "
+                  f"x{flight_rtf(tmpd / 'realtime'):.2f}, every companion exit 0: {ok}",
+                  flush=True)  # fmt: skip
+            print(cpu_line("(b)   ", sampler, o.sim_s or 1.0), flush=True)
     peaks = sorted(rss_peaks)
     if peaks:
         med = statistics.median(peaks) / 1024
