@@ -36,6 +36,10 @@ LOCKSTEP_DROP_S = 1.0
 LOCKSTEP_STALE_S = 3.0
 """The members' telemetry_stale_s off real time: above LOCKSTEP_DROP_S, so the world's
 pause while a crashed member is dropped does not trip the others' stale failsafe."""
+CONNECT_S_PER_MEMBER = 1.0
+"""The members' connect_timeout_s is 10 s plus this per member [s wall]: every process
+starts at once and a lockstep world waits for the last one, so on 2 cores the first
+companion of a 50-vehicle fleet waits ~20 s for its first heartbeat."""
 PORT_BLOCK = 200
 """Port offsets are multiples of this (a run of up to 200 vehicles per block)."""
 
@@ -153,6 +157,7 @@ peers = [{peers}]
 
 [failsafe]
 telemetry_stale_s = {1.0 if clock.kind == "realtime" else LOCKSTEP_STALE_S}
+connect_timeout_s = {10.0 + CONNECT_S_PER_MEMBER * n:g}
 on_signal = "land"
 """
 
