@@ -163,22 +163,19 @@ def one_run(
     return o, sampler
 
 
-def rtf(o: FleetOutcome) -> float:
-    """Whole run: simulated s / wall s from launch to the last process's exit."""
-    return (o.sim_s or 0.0) / o.wall_s if o.wall_s > 0 else 0.0
-
-
-_SITL_END = re.compile(r"simulated in ([0-9.]+) s wall \(x([0-9.]+)\)")
-
-
-def flight_rtf(run_dir: Path) -> float:
-    """In flight: the SITL's own factor over its loop (from the world's start, when every
-    companion has sent its first setpoint, to its stop; process start-up excluded)."""
+def sitl_end(run_dir: Path) -> tuple[float, float]:
+    """(simulated s, in-flight factor) from the SITL's end line: its loop from the world's
+    start (every companion has sent its first setpoint) to its stop, start-up excluded.
+    (0, 0) when the line is missing. The launcher's progress lines come every 2 s of wall
+    time, so at x10 they lag the end by up to 20 simulated seconds: not used here."""
     try:
         found = _SITL_END.findall((run_dir / "sitl.out").read_text(errors="replace"))
     except OSError:
-        return 0.0
-    return float(found[-1][1]) if found else 0.0
+        return 0.0, 0.0
+    return (float(found[-1][0]), float(found[-1][2])) if found else (0.0, 0.0)
+
+
+_SITL_END = re.compile(r"([0-9.]+) s simulated in ([0-9.]+) s wall \(x([0-9.]+)\)")
 
 
 def main() -> int:
@@ -186,64 +183,80 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--max-vehicles", type=int, default=50)
     ap.add_argument("--quick", action="store_true", help="one repeat, fleet sizes 3, 8 only")
+    ap.add_argument("--part", choices=["a", "b", "all"], default="all", help="(a), (b) or both")
     args = ap.parse_args()
     print(f"machine: {machine_line()}")
     rss_peaks: list[int] = []
     with tempfile.TemporaryDirectory(prefix="bench_fleet_") as tmp:
         tmpd = Path(tmp)
-        repeats = 1 if args.quick else args.repeats
-        factors: list[float] = []
-        flights: list[float] = []
-        for r in range(repeats):
-            o, sampler = one_run(ROOT / "configs" / "missions" / "paper_obstacles.toml",
-                                 tmpd / f"paper{r}", None, 900.0)  # fmt: skip
-            rss_peaks += sampler.peak_rss_kib_of("companion")
-            ok = all(c == 0 for c in o.member_codes)
-            factors.append(rtf(o))
-            note = "" if ok else f" (a companion failed: {o.member_codes})"
-            flight = flight_rtf(tmpd / f"paper{r}")
-            flights.append(flight)
-            print(f"(a) run {r + 1}/{repeats}: {o.sim_s:.1f} s simulated in {o.wall_s:.1f} s "
-                  f"wall, x{factors[-1]:.2f} (in flight x{flight:.2f}){note}",
-                  flush=True)  # fmt: skip
-            print(cpu_line("(a)    ", sampler, o.sim_s or 1.0), flush=True)
-        print(f"(a) paper_obstacles, 3 vehicles, lockstep: real-time factor median "
-              f"x{statistics.median(factors):.2f} whole run, x{statistics.median(flights):.2f} "
-              f"in flight (target >= 25)")  # fmt: skip
-        mission = tmpd / "hover.toml"
-        mission.write_text(HOVER_MISSION)
-        sizes = [3, 8] if args.quick else [n for n in (3, 5, 8, 12, 16, 24, 32, 40, 50)
-                                           if n <= args.max_vehicles]  # fmt: skip
-        best = 0
-        print("(b)  vehicles  sim_s   wall_s   x whole run  x in flight  exit codes ok")
-        for n in sizes:
-            o, sampler = one_run(mission, tmpd / f"hover{n}", n, 600.0 + 30.0 * n)
-            rss_peaks += sampler.peak_rss_kib_of("companion")
-            f = flight_rtf(tmpd / f"hover{n}")
-            ok = all(c == 0 for c in o.member_codes)
-            print(f"(b)  {n:8d}  {o.sim_s or 0:5.1f}  {o.wall_s:7.1f}  {rtf(o):11.2f}  "
-                  f"{f:11.2f}  {ok}", flush=True)  # fmt: skip
-            print(cpu_line("(b)   ", sampler, o.sim_s or 1.0), flush=True)
-            if f >= 1.0 and ok:
-                best = n
-            else:
-                break
-        print(f"(b) largest fleet at >= 1.0x real time in flight (lockstep, one companion per "
-              f"vehicle): {best} vehicles (target >= 50)")  # fmt: skip
-        if best:
-            o, sampler = one_run(mission, tmpd / "realtime", best, 600.0 + 30.0 * best,
-                                 clock="realtime")  # fmt: skip
-            ok = all(c == 0 for c in o.member_codes)
-            print(f"(b) check, {best} vehicles with the real-time clock: the SITL kept "
-                  f"x{flight_rtf(tmpd / 'realtime'):.2f}, every companion exit 0: {ok}",
-                  flush=True)  # fmt: skip
-            print(cpu_line("(b)   ", sampler, o.sim_s or 1.0), flush=True)
+        if args.part in ("a", "all"):
+            rss_peaks += part_a(tmpd, 1 if args.quick else args.repeats)
+        if args.part in ("b", "all"):
+            sizes = [3, 8] if args.quick else [n for n in (3, 5, 8, 12, 16, 24, 32, 40, 50)
+                                               if n <= args.max_vehicles]  # fmt: skip
+            rss_peaks += part_b(tmpd, sizes)
     peaks = sorted(rss_peaks)
     if peaks:
         med = statistics.median(peaks) / 1024
         print(f"(c) companion RSS: median of per-process peaks {med:.1f} MiB, max "
               f"{peaks[-1] / 1024:.1f} MiB over {len(peaks)} processes")  # fmt: skip
     return 0
+
+
+def part_a(tmpd: Path, repeats: int) -> list[int]:
+    """(a): the paper obstacle mission, 3 vehicles, lockstep; returns companion RSS peaks."""
+    rss_peaks: list[int] = []
+    factors: list[float] = []
+    flights: list[float] = []
+    for r in range(repeats):
+        o, sampler = one_run(ROOT / "configs" / "missions" / "paper_obstacles.toml",
+                             tmpd / f"paper{r}", None, 900.0)  # fmt: skip
+        rss_peaks += sampler.peak_rss_kib_of("companion")
+        ok = all(c == 0 for c in o.member_codes)
+        note = "" if ok else f" (a companion failed: {o.member_codes})"
+        sim_s, flight = sitl_end(tmpd / f"paper{r}")
+        flights.append(flight)
+        factors.append(sim_s / o.wall_s)
+        print(f"(a) run {r + 1}/{repeats}: {sim_s:.1f} s simulated in {o.wall_s:.1f} s "
+              f"wall, x{factors[-1]:.2f} (in flight x{flight:.2f}){note}", flush=True)  # fmt: skip
+        print(cpu_line("(a)    ", sampler, sim_s or 1.0), flush=True)
+    print(f"(a) paper_obstacles, 3 vehicles, lockstep: real-time factor median "
+          f"x{statistics.median(factors):.2f} whole run, x{statistics.median(flights):.2f} "
+          f"in flight (target >= 25)")  # fmt: skip
+    return rss_peaks
+
+
+def part_b(tmpd: Path, sizes: list[int]) -> list[int]:
+    """(b): growing hover fleets in lockstep, then the largest at 1x with the real-time
+    clock; returns companion RSS peaks."""
+    rss_peaks: list[int] = []
+    mission = tmpd / "hover.toml"
+    mission.write_text(HOVER_MISSION)
+    best = 0
+    print("(b)  vehicles  sim_s   wall_s   x whole run  x in flight  exit codes ok")
+    for n in sizes:
+        o, sampler = one_run(mission, tmpd / f"hover{n}", n, 600.0 + 30.0 * n)
+        rss_peaks += sampler.peak_rss_kib_of("companion")
+        sim_s, f = sitl_end(tmpd / f"hover{n}")
+        ok = all(c == 0 for c in o.member_codes)
+        print(f"(b)  {n:8d}  {sim_s:5.1f}  {o.wall_s:7.1f}  {sim_s / o.wall_s:11.2f}  "
+              f"{f:11.2f}  {ok}", flush=True)  # fmt: skip
+        print(cpu_line("(b)   ", sampler, sim_s or 1.0), flush=True)
+        if f >= 1.0 and ok:
+            best = n
+        else:
+            break
+    print(f"(b) largest fleet at >= 1.0x real time in flight (lockstep, one companion per "
+          f"vehicle): {best} vehicles (target >= 50)")  # fmt: skip
+    if best:
+        o, sampler = one_run(mission, tmpd / "realtime", best, 600.0 + 30.0 * best,
+                             clock="realtime")  # fmt: skip
+        ok = all(c == 0 for c in o.member_codes)
+        sim_s, f = sitl_end(tmpd / "realtime")
+        print(f"(b) check, {best} vehicles with the real-time clock: the SITL kept x{f:.2f}, "
+              f"every companion exit 0: {ok}", flush=True)  # fmt: skip
+        print(cpu_line("(b)   ", sampler, sim_s or 1.0), flush=True)
+    return rss_peaks
 
 
 if __name__ == "__main__":
