@@ -214,8 +214,10 @@ def run_fleet(plan: RunPlan, timeout_s: float, progress_s: float = 2.0,
             signal.signal(s, h)
     wall = time.monotonic() - wall0
     codes = [c.proc.returncode for c in members]
-    outcome = FleetOutcome(reason, codes, sitl_code, wall, sim[0] if sim else None,
-                           interrupted["count"] > 0)  # fmt: skip
+    # the SITL's own log, not its last progress line (every 2 s of wall time: up to
+    # 20 simulated s behind the end at x10)
+    sim_s = _sim_time(out / "sitl") or (sim[0] if sim else None)
+    outcome = FleetOutcome(reason, codes, sitl_code, wall, sim_s, interrupted["count"] > 0)
     write_run_json(plan, outcome)
     return outcome
 
