@@ -5,8 +5,10 @@ from __future__ import annotations
 import os
 import platform
 import socket
+import statistics
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -59,3 +61,32 @@ def stop(proc: subprocess.Popen[Any] | None, sig: int = 15, wait_s: float = 10.0
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait(timeout=5)
+
+
+def per_call_us(
+    fn: Callable[[], object],
+    repeats: int = 7,
+    min_time_s: float = 0.2,
+    clock: Callable[[], float] = time.perf_counter,
+) -> float:
+    """Median over ``repeats`` of the mean time of one call of ``fn`` [us], by ``clock``
+    (``time.perf_counter``: wall; ``time.process_time``: this process's CPU). The batch
+    is calibrated so that one repeat lasts about ``min_time_s``; one warm-up call first."""
+    fn()
+    n = 1
+    while True:
+        t0 = clock()
+        for _ in range(n):
+            fn()
+        el = clock() - t0
+        if el >= min_time_s / 4:
+            break
+        n *= 4
+    n = max(1, int(n * min_time_s / max(el, 1e-9)))
+    samples = []
+    for _ in range(repeats):
+        t0 = clock()
+        for _ in range(n):
+            fn()
+        samples.append((clock() - t0) / n * 1e6)
+    return statistics.median(samples)

@@ -15,7 +15,6 @@ from __future__ import annotations
 import statistics
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _common import machine_line  # noqa: E402
+from _common import machine_line, per_call_us  # noqa: E402
 
 from companion.control import attitude as att  # noqa: E402
 from companion.control import position as pos  # noqa: E402
@@ -36,28 +35,6 @@ from uavcore.airframe import load_airframe  # noqa: E402
 from uavcore.rotation import quat_from_euler_zyx  # noqa: E402
 
 AIRFRAMES = ("os4_plus", "x500_quadx")
-
-
-def _per_call_us(fn: Callable[[], object], repeats: int = 7, min_time_s: float = 0.2) -> float:
-    """Median over repeats of the mean time of one call [us]."""
-    fn()
-    n = 1
-    while True:  # calibrate the batch so that one repeat lasts about min_time_s
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        el = time.perf_counter() - t0
-        if el >= min_time_s / 4:
-            break
-        n *= 4
-    n = max(1, int(n * min_time_s / max(el, 1e-9)))
-    samples = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        samples.append((time.perf_counter() - t0) / n * 1e6)
-    return statistics.median(samples)
 
 
 def _row(name: str) -> str:
@@ -83,10 +60,10 @@ def _row(name: str) -> str:
     p_state = pos.reset()
     world = World([af], start_pos_ned_m=np.array([[0.0, 0.0, -10.0]]))
     world.set_pwm(np.full((1, 4), af.hover_pwm_us))
-    t_att = _per_call_us(lambda: att.step(ap, a_state, a_in, 0.004))
-    t_mix = _per_call_us(lambda: mixer.mix(af.body.mass_kg * 9.8, moments))
-    t_pos = _per_call_us(lambda: pos.step(pp, p_state, p_in, 0.02))
-    t_phys = _per_call_us(lambda: world.step(4))
+    t_att = per_call_us(lambda: att.step(ap, a_state, a_in, 0.004))
+    t_mix = per_call_us(lambda: mixer.mix(af.body.mass_kg * 9.8, moments))
+    t_pos = per_call_us(lambda: pos.step(pp, p_state, p_in, 0.02))
+    t_phys = per_call_us(lambda: world.step(4))
     return (
         f"{name:<12} {statistics.median(rtf):>15.1f} {t_att:>11.1f} us {t_mix:>5.1f} us "
         f"{t_pos:>11.1f} us {t_phys:>10.1f} us"

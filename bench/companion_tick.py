@@ -23,7 +23,6 @@ error clamp, the limits and the anti-windup all take turns):
 
 from __future__ import annotations
 
-import statistics
 import sys
 import tempfile
 import time
@@ -36,7 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _common import machine_line  # noqa: E402
+from _common import machine_line, per_call_us  # noqa: E402
 
 from companion.control.gains import load_gains, position_params  # noqa: E402
 from companion.control.references import PaperLeaderParams, PaperLeaderReference  # noqa: E402
@@ -69,28 +68,6 @@ class _FakeConn:
 
     def __init__(self, mav: Any) -> None:
         self.mav = mav
-
-
-def _cpu_us(fn: Callable[[], object], repeats: int = 7, min_time_s: float = 0.2) -> float:
-    """Median over repeats of the mean CPU time of one call [us]."""
-    fn()
-    n = 1
-    while True:  # calibrate the batch so that one repeat lasts about min_time_s
-        t0 = time.process_time()
-        for _ in range(n):
-            fn()
-        el = time.process_time() - t0
-        if el >= min_time_s / 4:
-            break
-        n *= 4
-    n = max(1, int(n * min_time_s / max(el, 1e-9)))
-    samples = []
-    for _ in range(repeats):
-        t0 = time.process_time()
-        for _ in range(n):
-            fn()
-        samples.append((time.process_time() - t0) / n * 1e6)
-    return statistics.median(samples)
 
 
 def _cycle(items: list[Any]) -> Callable[[], Any]:
@@ -219,7 +196,7 @@ def main() -> int:
         ("PymavlinkLink.send_attitude", do_send),
         ("tick (all of the above + track)", do_tick),
     ):
-        print(f"{name:<38} {_cpu_us(fn):>12.1f}")
+        print(f"{name:<38} {per_call_us(fn, clock=time.process_time):>12.1f}")
     logs.close()
     link.close()
     tmp.cleanup()
