@@ -25,14 +25,8 @@ import hashlib
 import struct
 from typing import Any, NamedTuple
 
-from uavcore.mavlink_frames import x25_crc
-
-MAGIC_V2 = 0xFD
-HEADER_LEN = 10
-"""MAVLink 2 header, magic included [bytes]."""
-CRC_LEN = 2
-SIGNATURE_LEN = 13
-IFLAG_SIGNED = 0x01
+from uavcore.mavlink_frames import CRC_LEN, IFLAG_SIGNED, MAGIC_V2, SIGNATURE_LEN, x25_crc
+from uavcore.mavlink_frames import HEADER_LEN_V2 as HEADER_LEN
 
 _HEADER = struct.Struct("<7BHB")
 _CRC = struct.Struct("<H")
