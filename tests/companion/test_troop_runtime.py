@@ -4,6 +4,7 @@ stamped before the tick."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -73,7 +74,7 @@ def _sample(member: int, stamp_ms: int, pos: list[float], mission_t: float) -> S
 
 
 @pytest.fixture
-def runtime(tmp_path: Path) -> tuple[TroopRuntime, FakeLink]:
+def runtime(tmp_path: Path) -> Iterator[tuple[TroopRuntime, FakeLink]]:
     plan = troop_plan(load_mission(ROOT / "configs" / "missions" / "paper_free.toml"))
     link = FakeLink()
     logs = RunLogs(tmp_path, "m0")
