@@ -199,6 +199,9 @@ class Sitl:
         self._drag_n_m_s2 = np.array([a.rotor.drag_torque_coeff_n_m_s2 for a in cfg.airframes])
         self._lockstep = cfg.clock.kind == "lockstep"
         self._telemetry_of = [partial(self._telemetry, i) for i in range(cfg.n)]
+        self._socks = [sock for ep in self.endpoints for sock in ep.sockets()]
+        self._owner = {sock.fileno(): ep for ep in self.endpoints for sock in ep.sockets()}
+        """each socket's endpoint, by file descriptor (select tells which have data)"""
         radii = np.array([1.25 * a.body.arm_length_m for a in cfg.airframes])
         self.contacts = ContactMonitor(radii, cfg.obstacles)
         self.summary = RunSummary()
@@ -245,8 +248,9 @@ class Sitl:
         arrives during a tick is handled at its end, in the order received.
         """
         now = self.now_s
-        if not self._lockstep:
-            for ep in self.endpoints:
+        if not self._lockstep:  # only the endpoints with data (one select, not N reads)
+            ready = select.select(self._socks, [], [], 0.0)[0]
+            for ep in dict.fromkeys(self._owner[s.fileno()] for s in ready):
                 ep.poll(now)
         state = self.world.state
         attitude = self.attitude
@@ -308,8 +312,7 @@ class Sitl:
         for everybody, participants or not, then whenever data arrives until the answers
         are in.
         """
-        owner = {s.fileno(): ep for ep in self.endpoints for s in ep.sockets()}
-        socks = [s for ep in self.endpoints for s in ep.sockets()]
+        owner, socks = self._owner, self._socks
         for ep in self.endpoints:
             ep.poll(self.now_s)
         while True:
