@@ -1,8 +1,9 @@
 """Tick sources of the control loop: wall time, or the autopilot's time from telemetry.
 
 ``WallTicker`` (``clock = "wall"``, the field): ticks every ``period_s`` of
-``time.monotonic()``, receiving telemetry in between; the setpoint is stamped with the
-newest telemetry ``time_boot_ms``.
+``time.monotonic()``; it sleeps to the tick and then takes all telemetry received since
+the last one (one wake-up per tick, not one per datagram); the setpoint is stamped with
+the newest telemetry ``time_boot_ms``.
 
 ``AutopilotTicker`` (``clock = "autopilot"``, speed-up and lockstep runs): simulated time
 is the autopilot's ``time_boot_ms``. A tick is due when telemetry stamped at or after
@@ -67,7 +68,11 @@ class WallTicker:
             link.poll(max_wall_s)
             return None
         if remaining > 0.0:
-            link.poll(remaining)
+            # sleep to the tick, then take what came meanwhile at once: at the tick the
+            # newest telemetry is the same, but the process wakes once per tick instead of
+            # once per datagram (250 per second from a 250 Hz autopilot loop)
+            time.sleep(remaining)
+        link.poll(0.0)
         now = time.monotonic()
         dt = self.period_s if self._last is None else now - self._last
         self._last = now
