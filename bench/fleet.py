@@ -8,13 +8,13 @@ Prints (issue 7, item 5):
     + 3 companions + swarm links) and in flight (the SITL's own loop factor: from the
     world's start, once every companion has sent its first setpoint, to its stop);
 (b) the largest fleet that holds at least 1.0x real time: a hover mission (diamond shape,
-    15 m spacing, 20 s hover) for N = 3, 5, 8, 12, ... vehicles in lockstep, one companion
-    process per vehicle with the SITL's full default telemetry; the last N whose in-flight
-    factor is >= 1 (lockstep runs as fast as the processes allow, so >= 1 means the
-    fleet can keep up with the wall clock once flying; start-up of N processes, ~0.5 s
-    of CPU each, is printed in the whole-run column); then that N once more with the
-    real-time clock, as a check that the fleet flies it at 1x (the SITL's kept factor,
-    every companion's exit code);
+    15 m spacing, 20 s hover) for N = 3, 5, 8, 12, 16, 20, 24, 32, ... vehicles in
+    lockstep, one companion process per vehicle with the SITL's full default telemetry;
+    the last N whose in-flight factor is >= 1 (lockstep runs as fast as the processes
+    allow, so >= 1 means the fleet can keep up with the wall clock once flying; start-up
+    of N processes, ~0.5 s of CPU each, is in the whole-run column); then that N once
+    more with the real-time clock, as a check that the fleet flies it at 1x (the SITL's
+    kept factor, every companion's exit code);
 (c) memory per companion process: resident set size (VmRSS) of every companion, sampled
     every 0.2 s during the runs; median of the per-process peaks.
 
@@ -192,7 +192,7 @@ def main() -> int:
         if args.part in ("a", "all"):
             rss_peaks += part_a(tmpd, 1 if args.quick else args.repeats)
         if args.part in ("b", "all"):
-            sizes = [3, 8] if args.quick else [n for n in (3, 5, 8, 12, 16, 24, 32, 40, 50)
+            sizes = [3, 8] if args.quick else [n for n in (3, 5, 8, 12, 16, 20, 24, 32, 40, 50)
                                                if n <= args.max_vehicles]  # fmt: skip
             rss_peaks += part_b(tmpd, sizes)
     peaks = sorted(rss_peaks)
