@@ -172,7 +172,10 @@ def sitl_end(run_dir: Path) -> tuple[float, float]:
         found = _SITL_END.findall((run_dir / "sitl.out").read_text(errors="replace"))
     except OSError:
         return 0.0, 0.0
-    return (float(found[-1][0]), float(found[-1][2])) if found else (0.0, 0.0)
+    if not found:
+        return 0.0, 0.0
+    sim_s, wall_s, _ = (float(v) for v in found[-1])  # the printed factor has one decimal
+    return sim_s, sim_s / wall_s if wall_s > 0 else 0.0
 
 
 _SITL_END = re.compile(r"([0-9.]+) s simulated in ([0-9.]+) s wall \(x([0-9.]+)\)")
