@@ -31,12 +31,14 @@ from pathlib import Path
 from types import FrameType
 from typing import IO
 
-from fleet.setup import API_LOCAL, RunPlan
-from uavcore.localhost import stop_process, udp_port_free
+from fleet.setup import RunPlan
+from uavcore.localhost import stop_process
 
 SIGNAL_GRACE_S = 30.0
 """After Ctrl-C, wall seconds the companions get to command their safe state and exit."""
 _PR_SET_PDEATHSIG = 1
+_SITL_READY = "vehicle i: API UDP"
+"""In sitl-sim's first line, printed once every socket is bound."""
 _SITL_LINE = re.compile(r"t=\s*([\d.]+)s\s+x\s*([\d.]+)")
 _PHASE_LINE = re.compile(r"phase (\w+)")
 _POS_LINE = re.compile(r"(\w+): pos \(([-\d.]+), ([-\d.]+), ([-\d.]+)\) m")
@@ -152,14 +154,15 @@ def run_fleet(plan: RunPlan, timeout_s: float, progress_s: float = 2.0,
     signalled_at: float | None = None
     try:
         sitl = start_child("sitl", plan.sitl_cmd, out / "sitl.out", cwd)
-        last_port = API_LOCAL + plan.port_offset + plan.vehicles - 1
+        # ready once it says so: it prints its port line after binding every socket. A
+        # bound port alone could be another process's (e.g. a sitl-sim started by hand)
         deadline = time.monotonic() + 60.0
-        while udp_port_free(last_port):
+        while not any(_SITL_READY in line for line in sitl.new_lines()):
             if sitl.proc.poll() is not None:
                 sitl.new_lines()
                 raise RuntimeError("sitl-sim exited at start:\n" + "\n".join(sitl.lines[-20:]))
             if time.monotonic() > deadline:
-                raise RuntimeError(f"sitl-sim did not bind port {last_port} within 60 s")
+                raise RuntimeError("sitl-sim did not bind its ports within 60 s")
             time.sleep(0.05)
         for i, cmd in enumerate(plan.member_cmds):
             members.append(start_child(f"member{i}", cmd, out / f"member{i}.out", cwd))
@@ -212,6 +215,8 @@ def run_fleet(plan: RunPlan, timeout_s: float, progress_s: float = 2.0,
         sitl_code = sitl.stop(grace_s=5.0) if sitl is not None else None
         for s, h in old.items():
             signal.signal(s, h)
+        if plan.port_lease is not None:
+            plan.port_lease.release()  # the ports are free again
     wall = time.monotonic() - wall0
     codes = [c.proc.returncode for c in members]
     # the SITL's own log, not its last progress line (every 2 s of wall time: up to

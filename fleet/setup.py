@@ -18,7 +18,7 @@ from __future__ import annotations
 import re
 import shutil
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +26,7 @@ import numpy as np
 from companion.formation.detour import path_clearance_m
 from companion.formation.plan import TroopPlan, troop_plan
 from companion.mission import MissionFile, load_mission
-from uavcore.localhost import free_udp_ports, udp_port_free
+from uavcore.localhost import PortLease, free_udp_ports, udp_port_free
 from uavcore.schema import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,10 +66,23 @@ class RunPlan:
     member_cmds: list[list[str]]
     member_dirs: list[Path]
     path_duration_s: float
+    port_lease: PortLease | None = field(default=None, compare=False)
+    """Held from planning to the end of the run (see :func:`lease_port_offset`)."""
 
 
 def free_port_offset(n: int, first: int = 0) -> int:
-    """The first ``--port-offset`` (multiple of PORT_BLOCK) whose ports are all free now.
+    """The first ``--port-offset`` (multiple of PORT_BLOCK) whose ports are all free now
+    and that no other launcher holds (the lease is given back at once: for probes and
+    tests; a launcher uses :func:`lease_port_offset`)."""
+    offset, lease = lease_port_offset(n, first)
+    lease.release()
+    return offset
+
+
+def lease_port_offset(n: int, first: int = 0) -> tuple[int, PortLease]:
+    """The first ``--port-offset`` (multiple of PORT_BLOCK) whose ports are all free now,
+    with its lease held, so that a second launcher planning at the same moment takes
+    the next block.
 
     Vehicle i uses API 14580+i (SITL), 14540+i (companion side), GCS 18570+i; one GCS
     port 14550. With more than 10 vehicles 14540 + i would reach 14550, so the GCS link
@@ -79,8 +92,14 @@ def free_port_offset(n: int, first: int = 0) -> int:
         ports = [GCS_REMOTE + offset]
         for i in range(n):
             ports += [API_LOCAL + offset + i, API_REMOTE + offset + i, GCS_LOCAL + offset + i]
-        if max(ports) < 65536 and all(udp_port_free(p) for p in ports):
-            return offset
+        if max(ports) >= 65536:
+            break
+        lease = PortLease.take(f"offset-{offset}")
+        if lease is None:
+            continue  # another launcher has planned on this block
+        if all(udp_port_free(p) for p in ports):
+            return offset, lease
+        lease.release()
     raise ConfigError("<ports>", "", None, f"no free block of UDP ports for {n} vehicles")
 
 
@@ -210,7 +229,7 @@ def prepare_run(
                                   f"a start point is {c:.1f} m from {plan.obstacle_names[k]} "
                                   f"(safety distance {plan.safety_distance_m:g} m); give "
                                   "--start with other points")  # fmt: skip
-    offset = free_port_offset(n)
+    offset, lease = lease_port_offset(n)
     swarm = free_udp_ports(n) if n > 1 else [0]
     airframe = (airframe or ROOT / "configs" / "vehicles" / "x500_quadx.toml").resolve()
     gains = (gains or ROOT / "configs" / "gains" / "x500_quadx.toml").resolve()
@@ -242,7 +261,7 @@ def prepare_run(
     sitl_cmd += ["--home", f"{home.lat_deg},{home.lon_deg},{home.alt_amsl_m}"]
     duration = plan.path.duration_s if plan is not None else 120.0
     return RunPlan(out, mission, run_mission, n, clock, offset, sitl_cmd, member_cmds,
-                   member_dirs, duration)  # fmt: skip
+                   member_dirs, duration, lease)  # fmt: skip
 
 
 def _read_starts(path: Path) -> np.ndarray:

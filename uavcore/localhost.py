@@ -7,6 +7,14 @@ import os
 import signal
 import socket
 import subprocess
+import tempfile
+from pathlib import Path
+from typing import IO
+
+try:
+    import fcntl
+except ImportError:  # not on Windows: leases are then always granted
+    fcntl = None  # type: ignore[assignment]
 
 STOP_SEQUENCE = ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0))
 """Signals sent to stop a child, each followed by a wait of this many seconds."""
@@ -20,6 +28,44 @@ def udp_port_free(port: int, host: str = "127.0.0.1") -> bool:
         except OSError:
             return False
     return True
+
+
+class PortLease:
+    """An exclusive claim on a block of loopback ports, between processes of this user.
+
+    Probing that a port is free and binding it are two steps: two launchers that plan
+    within the same few seconds (the SITL compiles or loads its kernels before it binds)
+    would both find a block free and share it, and their vehicles would then answer each
+    other's telemetry. A lease is an ``flock`` on a small file named for the block in the
+    temp folder; the OS drops it when the holder exits, also on a crash or SIGKILL.
+    Processes that bind ports without a lease (a ``sitl-sim`` started by hand) are still
+    caught by the port probe.
+    """
+
+    def __init__(self, fh: IO[str] | None, name: str) -> None:
+        self._fh = fh
+        self.name = name
+
+    @classmethod
+    def take(cls, name: str) -> PortLease | None:
+        """The lease called ``name``, or None when another process holds it."""
+        if fcntl is None:
+            return cls(None, name)
+        d = Path(tempfile.gettempdir()) / f"quadswarm-ports-{os.getuid()}"
+        d.mkdir(exist_ok=True)
+        fh = (d / f"{name}.lock").open("a")
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            return None
+        return cls(fh, name)
+
+    def release(self) -> None:
+        """Give the block back (idempotent)."""
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
 
 
 def free_udp_ports(n: int, host: str = "127.0.0.1") -> list[int]:

@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 from fleet.cli import main as fleet_main
-from fleet.setup import API_LOCAL, ClockChoice, free_port_offset, prepare_run
+from fleet.setup import API_LOCAL, ClockChoice, free_port_offset, lease_port_offset, prepare_run
+from uavcore.localhost import PortLease, udp_port_free
 
 ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = ROOT / "configs" / "missions"
@@ -106,3 +107,33 @@ def test_ctrl_c_commands_land_stops_everything_and_leaves_no_orphans(tmp_path: P
     assert '"interrupted": true' in run
     # member 0 was taking off: its companion commanded LAND before exiting
     assert "safe state: land" in (out / "member0" / "events.log").read_text()
+
+
+def test_two_launchers_planning_at_once_take_different_blocks(tmp_path: Path) -> None:
+    # the race seen with two `fleet run`s started seconds apart: both probed the same free
+    # block before either SITL had bound it, and their vehicles answered each other
+    first, lease = lease_port_offset(3)
+    try:  # nothing is bound yet: only the lease tells the second launcher to move on
+        assert all(udp_port_free(API_LOCAL + first + i) for i in range(3))
+        plan = prepare_run(MISSIONS / "paper_free.toml", tmp_path / "run", ClockChoice("lockstep"))
+        assert plan.port_offset != first
+        assert plan.port_lease is not None
+        plan.port_lease.release()
+    finally:
+        lease.release()
+    again, lease2 = lease_port_offset(3, first)  # given back: the block is free again
+    lease2.release()
+    assert again == first
+
+
+def test_a_lease_is_exclusive_across_processes() -> None:
+    lease = PortLease.take("offset-test-exclusive")
+    assert lease is not None
+    code = ("import sys; from uavcore.localhost import PortLease; "
+            "sys.exit(0 if PortLease.take('offset-test-exclusive') is None else 1)")  # fmt: skip
+    try:
+        assert subprocess.run([sys.executable, "-c", code], timeout=60).returncode == 0
+    finally:
+        lease.release()
+    code_free = code.replace("is None else 1", "is not None else 1")
+    assert subprocess.run([sys.executable, "-c", code_free], timeout=60).returncode == 0

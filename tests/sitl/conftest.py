@@ -26,7 +26,7 @@ from pathlib import Path
 
 import pytest
 
-from uavcore.localhost import stop_process, udp_port_free
+from uavcore.localhost import PortLease, stop_process, udp_port_free
 
 ROOT = Path(__file__).resolve().parents[2]
 API_LOCAL, API_REMOTE, GCS_LOCAL, GCS_REMOTE = 14580, 14540, 18570, 14550
@@ -38,17 +38,27 @@ _free = udp_port_free
 _used_offsets: set[int] = set()
 
 
+_leases: list[PortLease] = []
+
+
 def free_port_offset(n_vehicles: int) -> int:
-    """A --port-offset whose every port (API, GCS, both directions) is free now."""
+    """A --port-offset whose every port (API, GCS, both directions) is free now, leased to
+    this test process until it exits (so that test runs in parallel, and fleet
+    launchers, never plan on the same block; a block is never reused in one run)."""
     for offset in range(2000 + 200 * (os.getpid() % 50), 40000, 200):
         if offset in _used_offsets:
             continue
         ports = [GCS_REMOTE + offset]
         for i in range(n_vehicles):
             ports += [API_LOCAL + offset + i, API_REMOTE + offset + i, GCS_LOCAL + offset + i]
+        lease = PortLease.take(f"offset-{offset}")
+        if lease is None:
+            continue
         if all(_free(p) for p in ports):
             _used_offsets.add(offset)
+            _leases.append(lease)
             return offset
+        lease.release()
     raise RuntimeError("no free block of UDP ports on loopback")
 
 
