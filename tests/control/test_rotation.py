@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -27,12 +27,16 @@ def random_quats(n: int, seed: int = 1) -> np.ndarray:
 
 
 @given(angles, pitches, angles)
+@example(2.0, 1.5, -math.pi)  # yaw -pi comes back as +pi: the same rotation, -q
 def test_euler_zyx_matches_scipy(roll: float, pitch: float, yaw: float) -> None:
     q = rot.quat_from_euler_zyx(roll, pitch, yaw)
     r_ref = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
     np.testing.assert_allclose(rot.rotation_matrix(q), r_ref, atol=1e-12)
     back = rot.euler_zyx_from_quat(q)
-    np.testing.assert_allclose(rot.quat_from_euler_zyx(*back), q, atol=1e-9)
+    q_back = rot.quat_from_euler_zyx(*back)
+    if float(np.dot(q_back, q)) < 0.0:  # q and -q are one rotation
+        q_back = -q_back
+    np.testing.assert_allclose(q_back, q, atol=1e-9)
 
 
 def test_rotation_matrix_and_multiply_match_scipy() -> None:
