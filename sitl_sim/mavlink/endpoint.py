@@ -48,7 +48,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl_sim.firmware.api import Firmware, Persona, Severity
 from sitl_sim.mavlink.counters import Count
-from sitl_sim.mavlink.framing import FrameEncoder
+from sitl_sim.mavlink.framing import FrameEncoder, frame_of_parts
 from sitl_sim.mavlink.handlers import ClientInfo, MessageHandlers
 from sitl_sim.mavlink.receive import decode_datagram
 from sitl_sim.mavlink.signing import SigningConfig, SigningState, Verdict
@@ -65,6 +65,7 @@ from sitl_sim.mavlink.telemetry import (
     TelemetryEncoder,
     TelemetrySnapshot,
 )
+from sitl_sim.mavlink.telemetry_frames import TelemetryFrames
 from sitl_sim.mavlink.tlog import TlogWriter
 from uavcore.geo import GeoPoint
 
@@ -264,6 +265,7 @@ class VehicleEndpoint:
             signing = SigningConfig.from_file(signing)
         self.signing = SigningState(signing)
         self.telemetry = TelemetryEncoder(self.sysid, self.persona, firmware, self.home)
+        self._frames = TelemetryFrames(self.telemetry, self.sysid, MAV_COMP_ID_AUTOPILOT1)
 
         plan = self.ports
         self.links: list[Link] = []
@@ -389,23 +391,22 @@ class VehicleEndpoint:
         links = self.links
         dues = [link.streams.due(now_s) for link in links]
         sent = 0
-        telemetry = self.telemetry
         if any(dues):
-            telemetry.begin(now_s, snap() if callable(snap) else snap)
+            self.telemetry.begin(now_s, snap() if callable(snap) else snap)
+            self._frames.begin()
+            for link, due in zip(links, dues, strict=True):
+                if due:
+                    if link.encoder.signing.sign_outgoing:
+                        sent += self._send_signed(link, due, now_s)
+                    else:
+                        sent += self._send_unsigned(link, due, now_s)
+                if link.param_queue:
+                    sent += self._drain_params(link, now_s)
         else:
-            telemetry.hold(snap)
-        for link, due in zip(links, dues, strict=True):
-            for msgid in due:
-                try:
-                    built = telemetry.build_args(msgid)
-                except Exception:
-                    log.exception("building message %d failed", msgid)
-                    self.count(Count.HANDLER_ERROR)
-                    continue
-                if built is not None and self._send_built(link, built, now_s):
-                    sent += 1
-            if link.param_queue:
-                sent += self._drain_params(link, now_s)
+            self.telemetry.hold(snap)
+            for link in links:
+                if link.param_queue:
+                    sent += self._drain_params(link, now_s)
         if flush:
             self.flush()
         return sent
@@ -457,6 +458,58 @@ class VehicleEndpoint:
             return False
         self._queue(link, frame, now_s)
         return True
+
+    def _send_signed(self, link: Link, due: list[int], now_s: float) -> int:
+        """Build, sign (pymavlink), log and queue the telemetry ``due`` on ``link``."""
+        sent = 0
+        for msgid in due:
+            try:
+                built = self.telemetry.build_args(msgid)
+            except Exception:
+                log.exception("building message %d failed", msgid)
+                self.count(Count.HANDLER_ERROR)
+                continue
+            if built is not None and self._send_built(link, built, now_s):
+                sent += 1
+        return sent
+
+    def _send_unsigned(self, link: Link, due: list[int], now_s: float) -> int:
+        """Frame, log and queue the telemetry ``due`` on the unsigned ``link``; returns how many.
+
+        ``_send_built`` of each message, from the frame parts the links share
+        (``TelemetryFrames``), the tlog records of the call written in one go.
+        """
+        parts_of = self._frames.parts
+        enc = link.encoder
+        seq = enc.seq
+        frames: list[bytes] = []
+        for msgid in due:
+            try:
+                parts = parts_of(msgid)
+            except Exception:
+                log.exception("building message %d failed", msgid)
+                self.count(Count.HANDLER_ERROR)
+                continue
+            if parts is not None:
+                frames.append(frame_of_parts(parts, seq))
+                seq = (seq + 1) & 0xFF
+        enc.seq = seq
+        if not frames:
+            return 0
+        if self.tlog is not None:
+            self.tlog.write_frames(now_s, frames)
+        size = sum(map(len, frames))
+        if link.tx_bytes + size <= MAX_DATAGRAM_BYTES:  # all fit in the datagram being filled
+            link.tx_frames += frames
+            link.tx_bytes += size
+        else:
+            for frame in frames:  # as _queue
+                n = len(frame)
+                if link.tx_bytes + n > MAX_DATAGRAM_BYTES:
+                    self._flush_link(link)
+                link.tx_frames.append(frame)
+                link.tx_bytes += n
+        return len(frames)
 
     def _queue(self, link: Link, frame: bytes, now_s: float) -> None:
         """Log ``frame`` (the next of ``link``'s sequence) and queue it for the peer."""

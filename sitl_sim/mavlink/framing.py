@@ -25,6 +25,7 @@ from __future__ import annotations
 import inspect
 import operator
 import struct
+from binascii import crc_hqx
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -200,10 +201,7 @@ class FrameEncoder:
         field's range or of a wrong type (``struct.error``).
         """
         lay = _LAYOUTS.get(cls) or _layout(cls)
-        if len(args) != len(lay.arg_defaults):
-            args = lay.complete(args)
-        get = lay.arg_values
-        return self._frame(lay, lay.payload.pack(*(args if get is None else get(args))), seq)
+        return self._frame(lay, payload_of_args(lay, args), seq)
 
     def _frame(self, lay: _Layout, full: bytes, seq: int) -> bytes:
         payload = full.rstrip(b"\x00") or full[:1]
@@ -215,3 +213,66 @@ class FrameEncoder:
         )
         crc = x25_crc(core + lay.crc_extra)
         return MAGIC_V2 + core + _CRC.pack(crc)
+
+
+def layout(cls: type[mavlink2.MAVLink_message]) -> _Layout:
+    """The wire layout of ``cls`` (payload struct, CRC extra, id), built once per class."""
+    return _LAYOUTS.get(cls) or _layout(cls)
+
+
+def payload_of_args(lay: _Layout, args: Sequence[Any]) -> bytes:
+    """The whole (untrimmed) payload of ``cls(*args)``, ``lay`` being ``cls``'s layout.
+
+    Raises as ``FrameEncoder.frame_args``.
+    """
+    if len(args) != len(lay.arg_defaults):
+        args = lay.complete(args)
+    get = lay.arg_values
+    return lay.payload.pack(*(args if get is None else get(args)))
+
+
+# --- frames from parts: the payload's share of the work done once, the seq's per link -------
+
+_REVERSED_BITS = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+"""each byte with its bits reversed (CRC-16/MCRF4XX is ``crc_hqx`` on reversed bits)"""
+_SEQ_BYTE = tuple(bytes((i,)) for i in range(256))
+_SEQ_BYTE_REVERSED = tuple(bytes((_REVERSED_BITS[i],)) for i in range(256))
+_HEAD = tuple(MAGIC_V2 + bytes((n, 0, 0)) for n in range(256))
+"""magic, payload length n, incompat and compat flags (0): the frame up to its seq"""
+_CRC_OF_HEAD = tuple(
+    crc_hqx(bytes((n, 0, 0)).translate(_REVERSED_BITS), 0xFFFF) for n in range(256)
+)
+"""the reflected CRC state after length n and the two flag bytes"""
+_CRC_BE = struct.Struct(">H")
+
+FrameParts = tuple[bytes, int, bytes, bytes]
+"""An unsigned frame but for its seq: (magic .. compat flags, CRC state after them, sysid ..
+payload, sysid .. payload + CRC extra with reversed bits); see ``frame_parts``."""
+
+
+def frame_ids(lay: _Layout, sysid: int, compid: int) -> bytes:
+    """The header bytes after the seq: sysid, compid, msgid (3 bytes little-endian)."""
+    return bytes((sysid, compid, lay.msgid_lo & 0xFF, lay.msgid_lo >> 8, lay.msgid_hi))
+
+
+def frame_parts(lay: _Layout, full: bytes, sysid: int, compid: int) -> FrameParts:
+    """What the frames of payload ``full`` (untrimmed) share whatever their seq.
+
+    ``frame_of_parts(frame_parts(lay, full, sysid, compid), seq)`` is
+    ``FrameEncoder(sysid, compid)._frame(lay, full, seq)``, byte for byte.
+    """
+    payload = full.rstrip(b"\x00") or full[:1]
+    tail = frame_ids(lay, sysid, compid) + payload
+    n = len(payload)
+    return _HEAD[n], _CRC_OF_HEAD[n], tail, (tail + lay.crc_extra).translate(_REVERSED_BITS)
+
+
+def frame_of_parts(parts: FrameParts, seq: int) -> bytes:
+    """The unsigned MAVLink 2 frame of ``parts`` (``frame_parts``) with sequence ``seq``.
+
+    The CRC runs on from the state after the flags through the (reversed) seq and the
+    rest, and is reflected back by packing it big-endian and reversing each byte.
+    """
+    head, crc, tail, tail_reversed = parts
+    crc = crc_hqx(tail_reversed, crc_hqx(_SEQ_BYTE_REVERSED[seq], crc))
+    return b"".join((head, _SEQ_BYTE[seq], tail, _CRC_BE.pack(crc).translate(_REVERSED_BITS)))

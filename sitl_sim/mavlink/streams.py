@@ -217,12 +217,15 @@ class StreamSchedule:
         Only the due streams are touched; the others just take part in the next
         earliest due time. The ids come in the order the streams were enabled.
         """
+        limit = now_s + _EPS_S
+        if limit < self._earliest_s and now_s >= self._last_now_s - _EPS_S:
+            self._last_now_s = now_s  # the common case: nothing due yet (as below, sooner)
+            return []
         if now_s < self._last_now_s - _EPS_S:  # time went backwards (restart): resync
             for m in self._next_s:
                 self._next_s[m] = -1.0
             self._earliest_s = -1.0
         self._last_now_s = now_s
-        limit = now_s + _EPS_S
         if limit < self._earliest_s:
             return []
         out: list[int] = []

@@ -176,6 +176,10 @@ I32_MIN, I32_MAX = I32
 U16_MAX = 65535
 U32_MAX = 2**32 - 1
 U63_MAX = 2**63 - 1
+_U32_MAX_F = float(U32_MAX)
+_I32_MIN_F = float(I32_MIN)
+_I32_MAX_F = float(I32_MAX)
+_U63_MAX_F = float(U63_MAX)
 
 
 def time_boot_ms(now_s: float) -> int:
@@ -217,8 +221,16 @@ def euler_from_quat(q: FloatArray) -> tuple[float, float, float]:
     return euler_zyx(w, x, y, z)
 
 
+_F64 = np.dtype(np.float64)
+
+
 def _floats(x: object, n: int) -> list[float]:
-    """``x`` as ``n`` Python floats (raises as ``_vec`` for a wrong size)."""
+    """``x`` as ``n`` Python floats (raises as ``_vec`` for a wrong size).
+
+    A float64 array of shape (n,) (what the server passes) is converted directly.
+    """
+    if type(x) is np.ndarray and x.dtype is _F64 and x.shape == (n,):
+        return x.tolist()
     return _vec(x, n).tolist()
 
 
@@ -248,9 +260,10 @@ class _Frame:
     def __init__(self, now_s: float, snap: TelemetrySnapshot, home: NedFrame) -> None:
         self.now_s = now_s
         self.snap = snap
-        self.time_boot_ms = time_boot_ms(now_s)
+        ms, us = now_s * 1000.0, now_s * 1e6  # as time_boot_ms() and time_usec(), inlined
+        self.time_boot_ms = round(ms) if 0.0 < ms < _U32_MAX_F else clamp_int(ms, 0, U32_MAX)
         """MAVLink time_boot_ms of ``now_s`` [ms]"""
-        self.time_usec = time_usec(now_s)
+        self.time_usec = round(us) if 0.0 < us < _U63_MAX_F else clamp_int(us, 0, U63_MAX)
         """simulated time since boot [us]"""
         self._home = home
         self._pos: list[float] | None = None
@@ -305,10 +318,12 @@ class _Frame:
         """(lat [degE7], lon [degE7], alt [mm]) of the vehicle, clamped to int32."""
         if self._geo_int is None:
             lat, lon, alt = self.geo
+            lat, lon, alt = lat * 1e7, lon * 1e7, alt * 1000.0
+            lo, hi = _I32_MIN_F, _I32_MAX_F  # clamp_int(v, I32_MIN, I32_MAX), inlined
             self._geo_int = (
-                clamp_int(lat * 1e7, I32_MIN, I32_MAX),
-                clamp_int(lon * 1e7, I32_MIN, I32_MAX),
-                clamp_int(alt * 1000.0, I32_MIN, I32_MAX),
+                round(lat) if lo < lat < hi else clamp_int(lat, I32_MIN, I32_MAX),
+                round(lon) if lo < lon < hi else clamp_int(lon, I32_MIN, I32_MAX),
+                round(alt) if lo < alt < hi else clamp_int(alt, I32_MIN, I32_MAX),
             )
         return self._geo_int
 
@@ -365,6 +380,11 @@ class TelemetryEncoder:
             mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
             mavlink2.MAVLINK_MSG_ID_TIMESYNC: self._timesync_request,
         }
+
+    @property
+    def current(self) -> _Frame:
+        """The values shared by the builders in the current publish call (``begin``)."""
+        return self._frame
 
     def known(self, msgid: int) -> bool:
         """Whether ``msgid`` can be built (streamed or sent on request)."""

@@ -58,6 +58,22 @@ class TlogWriter:
             self._f.write(buf)
             buf.clear()
 
+    def write_frames(self, now_s: float, frames: list[bytes]) -> None:
+        """Log raw frames, in order, all at simulated time ``now_s`` [s] (``write`` of each)."""
+        if self._f is None:
+            return
+        if now_s != self._stamp_now_s:
+            self._stamp = _TS.pack(self._epoch_us + max(0, round(now_s * 1e6)))
+            self._stamp_now_s = now_s
+        stamp = self._stamp
+        buf = self._buf
+        buf += stamp
+        buf += stamp.join(frames)
+        self.frames += len(frames)
+        if len(buf) >= BUFFER_BYTES:
+            self._f.write(buf)
+            buf.clear()
+
     def flush(self) -> None:
         """Write the buffered records to the file and flush it."""
         if self._f is not None:

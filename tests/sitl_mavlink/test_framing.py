@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from sitl_sim.firmware.api import AttitudeTargetIn, Persona
+from sitl_sim.mavlink import endpoint
 from sitl_sim.mavlink.framing import FrameEncoder
 from sitl_sim.mavlink.streams import STREAMABLE
 from sitl_sim.mavlink.telemetry import TelemetryEncoder, TelemetrySnapshot
@@ -169,8 +170,18 @@ def test_endpoint_frames_are_pymavlink_frames(monkeypatch: pytest.MonkeyPatch) -
         checked.append(msg.get_type())
         return out
 
+    parts_frame = endpoint.frame_of_parts
+
+    def both_parts(parts: Any, seq: int) -> bytes:  # the telemetry: pymavlink decodes, repacks
+        out = parts_frame(parts, seq)
+        msg = mavlink2.MAVLink(None).decode(bytearray(out))
+        assert out == pymavlink_frame(msg, out[5], out[6], seq), msg.get_type()
+        checked.append(msg.get_type())
+        return out
+
     monkeypatch.setattr(FrameEncoder, "frame", both)
     monkeypatch.setattr(FrameEncoder, "frame_args", both_args)
+    monkeypatch.setattr(endpoint, "frame_of_parts", both_parts)
     h = Harness()
     try:
         h.hello()
