@@ -48,7 +48,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl_sim.firmware.api import Firmware, Persona, Severity
 from sitl_sim.mavlink.counters import Count
-from sitl_sim.mavlink.framing import FrameEncoder, frame_of_parts
+from sitl_sim.mavlink.framing import FrameEncoder
 from sitl_sim.mavlink.handlers import ClientInfo, MessageHandlers
 from sitl_sim.mavlink.receive import decode_datagram
 from sitl_sim.mavlink.signing import SigningConfig, SigningState, Verdict
@@ -479,21 +479,10 @@ class VehicleEndpoint:
         ``_send_built`` of each message, from the frame parts the links share
         (``TelemetryFrames``), the tlog records of the call written in one go.
         """
-        parts_of = self._frames.parts
         enc = link.encoder
-        seq = enc.seq
-        frames: list[bytes] = []
-        for msgid in due:
-            try:
-                parts = parts_of(msgid)
-            except Exception:
-                log.exception("building message %d failed", msgid)
-                self.count(Count.HANDLER_ERROR)
-                continue
-            if parts is not None:
-                frames.append(frame_of_parts(parts, seq))
-                seq = (seq + 1) & 0xFF
-        enc.seq = seq
+        frames, enc.seq, failed = self._frames.frames(due, enc.seq)
+        if failed:
+            self.count(Count.HANDLER_ERROR, failed)
         if not frames:
             return 0
         if self.tlog is not None:

@@ -19,16 +19,21 @@ answer a request must share) goes through ``TelemetryEncoder.build_args``.
 
 from __future__ import annotations
 
+import logging
 import math
+from binascii import crc_hqx
 from collections.abc import Callable
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl_sim.mavlink.framing import (
+    _CRC_BE,
     _CRC_OF_HEAD,
     _HEAD,
     _REVERSED_BITS,
+    _SEQ_BYTE,
+    _SEQ_BYTE_REVERSED,
     FrameParts,
     _Layout,
     frame_ids,
@@ -44,6 +49,8 @@ from sitl_sim.mavlink.telemetry import (
     _Frame,
     clamp_int,
 )
+
+log = logging.getLogger(__name__)
 
 _ATTITUDE = layout(mavlink2.MAVLink_attitude_message)
 _ATTITUDE_QUATERNION = layout(mavlink2.MAVLink_attitude_quaternion_message)
@@ -84,6 +91,51 @@ class TelemetryFrames:
         """Start a publish call: after ``TelemetryEncoder.begin``, before any ``parts``."""
         self._f = self._telemetry.current
         self._cache.clear()
+
+    def frames(self, due: list[int], seq: int) -> tuple[list[bytes], int, int]:
+        """The unsigned frames of the ids ``due``, numbered from ``seq``, for one link.
+
+        Returns (frames, the next seq, how many ids failed to build or pack). A failure
+        is logged and skipped, and takes no seq; an id with nothing to say (None) too.
+        The frame of each part is ``framing.frame_of_parts``, written out.
+        """
+        cache = self._cache
+        fast_of = self._fast
+        out: list[bytes] = []
+        failed = 0
+        for msgid in due:
+            parts: FrameParts | None
+            if msgid in cache:
+                parts = cache[msgid]
+            else:
+                try:
+                    fast = fast_of.get(msgid)
+                    if fast is None:
+                        parts = self.parts(msgid)
+                    else:  # parts(msgid), written out for the fast streams
+                        pack, ids, crc_extra = fast
+                        full = pack(self._f)
+                        payload = full.rstrip(b"\x00") or full[:1]
+                        n = len(payload)
+                        tail = ids + payload
+                        parts = cache[msgid] = (
+                            _HEAD[n],
+                            _CRC_OF_HEAD[n],
+                            tail,
+                            (tail + crc_extra).translate(_REVERSED_BITS),
+                        )
+                except Exception:
+                    log.exception("building message %d failed", msgid)
+                    failed += 1
+                    continue
+            if parts is None:
+                continue
+            head, crc, tail, tail_reversed = parts
+            crc = crc_hqx(tail_reversed, crc_hqx(_SEQ_BYTE_REVERSED[seq], crc))
+            crc_bytes = _CRC_BE.pack(crc).translate(_REVERSED_BITS)
+            out.append(b"".join((head, _SEQ_BYTE[seq], tail, crc_bytes)))
+            seq = (seq + 1) & 0xFF
+        return out, seq, failed
 
     def parts(self, msgid: int) -> FrameParts | None:
         """The parts of message ``msgid``'s frames now; None: nothing to send (or unknown).

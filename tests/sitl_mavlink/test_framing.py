@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from sitl_sim.firmware.api import AttitudeTargetIn, Persona
-from sitl_sim.mavlink import endpoint
 from sitl_sim.mavlink.framing import FrameEncoder
 from sitl_sim.mavlink.streams import STREAMABLE
 from sitl_sim.mavlink.telemetry import TelemetryEncoder, TelemetrySnapshot
+from sitl_sim.mavlink.telemetry_frames import TelemetryFrames
 from tests.sitl_mavlink import HOME, FakeFirmware, Harness, mavlink2
 from uavcore.geo import GeoPoint
 
@@ -170,18 +170,19 @@ def test_endpoint_frames_are_pymavlink_frames(monkeypatch: pytest.MonkeyPatch) -
         checked.append(msg.get_type())
         return out
 
-    parts_frame = endpoint.frame_of_parts
+    telemetry_frames = TelemetryFrames.frames
 
-    def both_parts(parts: Any, seq: int) -> bytes:  # the telemetry: pymavlink decodes, repacks
-        out = parts_frame(parts, seq)
-        msg = mavlink2.MAVLink(None).decode(bytearray(out))
-        assert out == pymavlink_frame(msg, out[5], out[6], seq), msg.get_type()
-        checked.append(msg.get_type())
+    def both_frames(self: TelemetryFrames, due: Any, seq: int) -> Any:
+        out = telemetry_frames(self, due, seq)
+        for frame in out[0]:  # the telemetry: pymavlink decodes each frame and packs it again
+            msg = mavlink2.MAVLink(None).decode(bytearray(frame))
+            assert frame == pymavlink_frame(msg, frame[5], frame[6], frame[4]), msg.get_type()
+            checked.append(msg.get_type())
         return out
 
     monkeypatch.setattr(FrameEncoder, "frame", both)
     monkeypatch.setattr(FrameEncoder, "frame_args", both_args)
-    monkeypatch.setattr(endpoint, "frame_of_parts", both_parts)
+    monkeypatch.setattr(TelemetryFrames, "frames", both_frames)
     h = Harness()
     try:
         h.hello()

@@ -88,11 +88,15 @@ def test_telemetry_frames_match_build_args_bit_for_bit(persona: Persona, p_hosti
         old = TelemetryEncoder(7, persona, fw, home)  # type: ignore[arg-type]
         new = TelemetryEncoder(7, persona, fw, home)  # type: ignore[arg-type]
         frames = TelemetryFrames(new, 7, 1)
+        fused = TelemetryEncoder(7, persona, fw, home)  # type: ignore[arg-type]
+        fused_frames = TelemetryFrames(fused, 7, 1)  # frames() only, first sight of each id
         t = float(rng.uniform(0.0, 3e4)) if rng.random() > p_hostile else _value(rng, 1e13, 1.0)
         snap = _snapshot(rng, t, p_hostile)
         old.begin(t, snap)
         new.begin(t, snap)
         frames.begin()
+        fused.begin(t, snap)
+        fused_frames.begin()
         for msgid in [*rng.permutation(IDS), *IDS]:  # twice: the cache must not change them
             mid, seq = int(msgid), int(rng.integers(256))
 
@@ -111,10 +115,16 @@ def test_telemetry_frames_match_build_args_bit_for_bit(persona: Persona, p_hosti
             want, got = _outcome(want_frame), _outcome(got_frame)
             # the endpoint counts and skips any exception: raising or not is what must agree
             assert want[0] == got[0], (mid, want, got)
+            # and frames(), as the endpoint calls it: the same frame (or none), failures counted
+            out, next_seq, failed = fused_frames.frames([mid], seq)
             if want[0] == "ok":
                 assert got[1] == want[1], (mid, want[1], got[1])
+                assert out == ([] if want[1] is None else [want[1]]), mid
+                assert next_seq == (seq if want[1] is None else (seq + 1) % 256)
+                assert failed == 0
                 compared += want[1] is not None
             else:
+                assert (out, next_seq, failed) == ([], seq, 1), mid
                 raised += 1
     assert compared > 5000
     if p_hostile:
