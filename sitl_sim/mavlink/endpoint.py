@@ -15,7 +15,10 @@ STATUSTEXTs and PARAM_VALUEs of that frame, goes out in order in one datagram,
 split only where one would exceed ``MAX_DATAGRAM_BYTES``. The tlog still has one
 record per frame, written when the frame is queued. Frames are encoded by
 ``framing.FrameEncoder`` (the bytes of pymavlink's ``msg.pack``), or by pymavlink
-itself while signing is on.
+itself while signing is on. The streamed telemetry of an unsigned link is framed by
+``telemetry_frames.TelemetryFrames`` from parts computed once per ``publish`` call and
+shared by both links (only the seq differs), and each link's records of the call go
+to the tlog in one write; the bytes are the same (``test_publish_equivalence``).
 
 Links (checklist 1.6, 9.1): vehicle i's API link binds ``api_local_base + i``
 (14580 + i) and sends to ``api_remote_base + i`` (14540 + i); its GCS link binds
