@@ -15,7 +15,10 @@ STATUSTEXTs and PARAM_VALUEs of that frame, goes out in order in one datagram,
 split only where one would exceed ``MAX_DATAGRAM_BYTES``. The tlog still has one
 record per frame, written when the frame is queued. Frames are encoded by
 ``framing.FrameEncoder`` (the bytes of pymavlink's ``msg.pack``), or by pymavlink
-itself while signing is on.
+itself while signing is on. The streamed telemetry of an unsigned link is framed by
+``telemetry_frames.TelemetryFrames`` from parts computed once per ``publish`` call and
+shared by both links (only the seq differs), and each link's records of the call go
+to the tlog in one write; the bytes are the same (``test_publish_equivalence``).
 
 Links (checklist 1.6, 9.1): vehicle i's API link binds ``api_local_base + i``
 (14580 + i) and sends to ``api_remote_base + i`` (14540 + i); its GCS link binds
@@ -65,6 +68,7 @@ from sitl_sim.mavlink.telemetry import (
     TelemetryEncoder,
     TelemetrySnapshot,
 )
+from sitl_sim.mavlink.telemetry_frames import TelemetryFrames
 from sitl_sim.mavlink.tlog import TlogWriter
 from uavcore.geo import GeoPoint
 
@@ -264,6 +268,7 @@ class VehicleEndpoint:
             signing = SigningConfig.from_file(signing)
         self.signing = SigningState(signing)
         self.telemetry = TelemetryEncoder(self.sysid, self.persona, firmware, self.home)
+        self._frames = TelemetryFrames(self.telemetry, self.sysid, MAV_COMP_ID_AUTOPILOT1)
 
         plan = self.ports
         self.links: list[Link] = []
@@ -389,23 +394,22 @@ class VehicleEndpoint:
         links = self.links
         dues = [link.streams.due(now_s) for link in links]
         sent = 0
-        telemetry = self.telemetry
         if any(dues):
-            telemetry.begin(now_s, snap() if callable(snap) else snap)
+            self.telemetry.begin(now_s, snap() if callable(snap) else snap)
+            self._frames.begin()
+            for link, due in zip(links, dues, strict=True):
+                if due:
+                    if link.encoder.signing.sign_outgoing:
+                        sent += self._send_signed(link, due, now_s)
+                    else:
+                        sent += self._send_unsigned(link, due, now_s)
+                if link.param_queue:
+                    sent += self._drain_params(link, now_s)
         else:
-            telemetry.hold(snap)
-        for link, due in zip(links, dues, strict=True):
-            for msgid in due:
-                try:
-                    built = telemetry.build_args(msgid)
-                except Exception:
-                    log.exception("building message %d failed", msgid)
-                    self.count(Count.HANDLER_ERROR)
-                    continue
-                if built is not None and self._send_built(link, built, now_s):
-                    sent += 1
-            if link.param_queue:
-                sent += self._drain_params(link, now_s)
+            self.telemetry.hold(snap)
+            for link in links:
+                if link.param_queue:
+                    sent += self._drain_params(link, now_s)
         if flush:
             self.flush()
         return sent
@@ -457,6 +461,47 @@ class VehicleEndpoint:
             return False
         self._queue(link, frame, now_s)
         return True
+
+    def _send_signed(self, link: Link, due: list[int], now_s: float) -> int:
+        """Build, sign (pymavlink), log and queue the telemetry ``due`` on ``link``."""
+        sent = 0
+        for msgid in due:
+            try:
+                built = self.telemetry.build_args(msgid)
+            except Exception:
+                log.exception("building message %d failed", msgid)
+                self.count(Count.HANDLER_ERROR)
+                continue
+            if built is not None and self._send_built(link, built, now_s):
+                sent += 1
+        return sent
+
+    def _send_unsigned(self, link: Link, due: list[int], now_s: float) -> int:
+        """Frame, log and queue the telemetry ``due`` on the unsigned ``link``; returns how many.
+
+        ``_send_built`` of each message, from the frame parts the links share
+        (``TelemetryFrames``), the tlog records of the call written in one go.
+        """
+        enc = link.encoder
+        frames, enc.seq, failed = self._frames.frames(due, enc.seq)
+        if failed:
+            self.count(Count.HANDLER_ERROR, failed)
+        if not frames:
+            return 0
+        if self.tlog is not None:
+            self.tlog.write_frames(now_s, frames)
+        size = sum(map(len, frames))
+        if link.tx_bytes + size <= MAX_DATAGRAM_BYTES:  # all fit in the datagram being filled
+            link.tx_frames += frames
+            link.tx_bytes += size
+        else:
+            for frame in frames:  # as _queue
+                n = len(frame)
+                if link.tx_bytes + n > MAX_DATAGRAM_BYTES:
+                    self._flush_link(link)
+                link.tx_frames.append(frame)
+                link.tx_bytes += n
+        return len(frames)
 
     def _queue(self, link: Link, frame: bytes, now_s: float) -> None:
         """Log ``frame`` (the next of ``link``'s sequence) and queue it for the peer."""
