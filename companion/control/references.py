@@ -63,6 +63,41 @@ class ReferenceSample:
         if not math.isfinite(self.yaw_rad):
             raise ValueError(f"yaw_rad: must be finite, got {self.yaw_rad}")
 
+    @classmethod
+    def of_floats(
+        cls,
+        pos_ned_m: tuple[float, float, float],
+        vel_ned_m_s: tuple[float, float, float],
+        acc_ned_m_s2: tuple[float, float, float],
+        yaw_rad: float,
+    ) -> ReferenceSample:
+        """The sample of three float triples [m, m/s, m/s^2] and a yaw [rad]: the same
+        as the constructor (read-only float arrays, ValueError when a value is not
+        finite) without its array copies and per-value checks.
+
+        One finite sum stands for the checks: a NaN or infinity among the values makes
+        it non-finite; only then (or when a sum of finite values overflows) are the
+        values checked one by one, by the constructor."""
+        px, py, pz = pos_ned_m
+        vx, vy, vz = vel_ned_m_s
+        ax, ay, az = acc_ned_m_s2
+        if not math.isfinite(px + py + pz + vx + vy + vz + ax + ay + az + yaw_rad):
+            return cls(np.array(pos_ned_m, dtype=float), np.array(vel_ned_m_s, dtype=float),
+                       np.array(acc_ned_m_s2, dtype=float), yaw_rad)  # fmt: skip
+        sample = object.__new__(cls)
+        object.__setattr__(sample, "pos_ned_m", _read_only3(px, py, pz))
+        object.__setattr__(sample, "vel_ned_m_s", _read_only3(vx, vy, vz))
+        object.__setattr__(sample, "acc_ned_m_s2", _read_only3(ax, ay, az))
+        object.__setattr__(sample, "yaw_rad", yaw_rad)
+        return sample
+
+
+def _read_only3(x: float, y: float, z: float) -> FloatArray:
+    """A new read-only float array ``[x, y, z]``."""
+    a = np.array((x, y, z), dtype=float)
+    a.setflags(write=False)
+    return a
+
 
 class Reference(Protocol):
     """Anything with ``sample(t_s) -> ReferenceSample``."""

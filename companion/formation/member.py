@@ -51,6 +51,7 @@ longer (tests/data/formation_thresholds.toml, "crossing").
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
@@ -72,6 +73,16 @@ LEADER_MARGIN_M = 1.0
 followers give way (their full margin), so the leader's path is not pushed about."""
 STEER_BAND_M = 5.0
 """Beyond the separation reach, the approach steers round a peer over this band [m]."""
+
+
+_F64 = np.dtype(float)
+
+
+def _floats3(a: object) -> list[float] | None:
+    """The three floats of a float64 array of shape (3,), None for anything else."""
+    if type(a) is np.ndarray and a.dtype is _F64 and a.shape == (3,):
+        return a.tolist()  # type: ignore[no-any-return]
+    return None
 
 
 MIN_JERK_PEAK_SPEED = 1.875
@@ -191,6 +202,8 @@ class TroopMember:
         self.slot_of_member = list(range(plan.n))
         self._slot_order = list(range(plan.n))  # members by slot (slot_of_member sorted)
         self._member_off = plan.offsets(self.shape, self.spacing_m).copy()  # per member
+        self._zero_rate = np.zeros_like(self._member_off)  # the rates outside transitions
+        self._zero_rate.setflags(write=False)
         self._transition: _Transition | None = None
         self._mode = Mode.WAIT if member != 0 else Mode.LEAD
         self._t0: float | None = None  # loop time of the first step
@@ -222,16 +235,17 @@ class TroopMember:
         """Per-member offsets (n, 3) [m] and their rates [m/s] at loop time ``t_s``."""
         tr = self._transition
         if tr is None:
-            return self._member_off, np.zeros_like(self._member_off)
+            return self._member_off, self._zero_rate  # read-only: shared from tick to tick
         s, ds, _ = min_jerk(t_s - tr.t0_s, tr.duration_s)
         if s >= 1.0:
             self._member_off = tr.new_m
             self._transition = None
-            return self._member_off, np.zeros_like(self._member_off)
+            return self._member_off, self._zero_rate
         return tr.old_m + s * (tr.new_m - tr.old_m), ds * (tr.new_m - tr.old_m)
 
     def in_transition(self, t_s: float) -> bool:
-        self._offsets_at(t_s)
+        if self._transition is not None:
+            self._offsets_at(t_s)  # ends it when its time is up
         return self._transition is not None
 
     def _begin_shape(self, t_s: float, shape: str, spacing_m: float, generation: int) -> None:
@@ -429,6 +443,9 @@ class TroopMember:
             return ReferenceSample(p.pos_ned_m + r[0], p.vel_ned_m_s + r[1], p.acc_ned_m_s2,
                                    p.yaw_rad)  # fmt: skip
         if self._mode is Mode.FOLLOW and leader is not None:
+            fast = self._follow_target(t_s, leader, age_s)
+            if fast is not None:
+                return fast
             off, rate, lead_off = self._own_offset(t_s)
             age = age_s
             a = self._known.acc_of(leader.member)
@@ -442,10 +459,64 @@ class TroopMember:
         assert self._hold_ned_m is not None
         return ReferenceSample(self._hold_ned_m, np.zeros(3), np.zeros(3), yaw)
 
+    def _follow_target(
+        self, t_s: float, leader: PeerView, age_s: float
+    ) -> ReferenceSample | None:
+        """The FOLLOW branch of :meth:`_target` in floats: the same operations in the same
+        order as the array code below it, so the same bits
+        (tests/formation/test_member_target_equivalence.py). None when anything is
+        unusual (not float arrays of 3, a frame other than mission/heading, a value
+        that is not finite): then the array code runs, with its checks and errors."""
+        frame = self.plan.spec.frame
+        heading = frame == "heading"
+        if not (heading or frame == "mission"):
+            return None
+        lp = _floats3(leader.pos_ned_m)
+        lv = _floats3(leader.vel_ned_m_s)
+        if lp is None or lv is None:
+            return None
+        off, rate, lead_off = self._own_offset(t_s)
+        ox, oy, oz = off.tolist()
+        lx, ly, lz = lead_off.tolist()
+        rx, ry, rz = rate.tolist()
+        px, py, pz = lp
+        vx, vy, vz = lv
+        ax, ay, az = self._known.acc_list(leader.member)
+        age = age_s
+        w = leader.yaw_rate_rad_s
+        # the leader's state over its age (PeerState)
+        px, py, pz = (px + vx * age + 0.5 * ax * age * age, py + vy * age + 0.5 * ay * age * age,
+                      pz + vz * age + 0.5 * az * age * age)  # fmt: skip
+        yaw_l = leader.yaw_rad + w * age
+        vx, vy, vz = vx + ax * age, vy + ay * age, vz + az * age
+        # follower_reference at the offset difference, then the offset rate (NED)
+        dx, dy, dz = ox - lx, oy - ly, oz - lz
+        if heading:
+            if not math.isfinite(yaw_l):
+                return None
+            c, s = math.cos(yaw_l), math.sin(yaw_l)
+            dx, dy = c * dx - s * dy, s * dx + c * dy
+            rx, ry = c * rx - s * ry, s * rx + c * ry
+            dw = 0.0  # PeerState's yaw acceleration
+            fvx, fvy, fvz = vx + w * -dy, vy + w * dx, vz + w * 0.0
+            ax, ay, az = (ax + dw * -dy - w * w * dx, ay + dw * dx - w * w * dy,
+                          az + dw * 0.0 - w * w * 0.0)  # fmt: skip
+        else:
+            fvx, fvy, fvz = vx, vy, vz
+        qx, qy, qz = px + dx, py + dy, pz + dz
+        qvx, qvy, qvz = fvx + rx, fvy + ry, fvz + rz
+        checked = (px + py + pz + vx + vy + vz + yaw_l + w + dx + dy + dz
+                   + fvx + fvy + fvz + qx + qy + qz + qvx + qvy + qvz + ax + ay + az)  # fmt: skip
+        if not math.isfinite(checked):  # (or an overflowing sum of finite values)
+            return None
+        return ReferenceSample.of_floats(
+            (qx, qy, qz), (qvx, qvy, qvz), (ax, ay, az), self.plan.yaw_rad
+        )
+
     def _approach(self, own: OwnState, target: ReferenceSample) -> tuple[ReferenceSample, bool]:
         spec = self.plan.spec
         e = target.pos_ned_m - np.asarray(own.pos_ned_m, dtype=float)
-        d = float(np.linalg.norm(e))
+        d = math.sqrt(e.dot(e))  # np.linalg.norm's dot and square root: the same bits
         big_l = spec.approach_distance_m
         if d <= big_l:
             return target, False
