@@ -85,6 +85,21 @@ def _floats3(a: object) -> list[float] | None:
     return None
 
 
+def _checked3(a: object, name: str) -> FloatArray:
+    """``as_vector(a, 3, name)`` for read-only use: a finite float64 array of shape (3,)
+    is returned as it is (not copied); anything else goes through as_vector."""
+    v = _floats3(a)
+    if v is not None and math.isfinite(v[0] + v[1] + v[2]):
+        return a  # type: ignore[return-value]
+    return as_vector(a, 3, name)  # type: ignore[arg-type]
+
+
+def _all_finite(a: FloatArray) -> bool:
+    """Every element of ``a`` is finite: a finite sum says so (NaN and infinities make it
+    non-finite); only a non-finite sum (or an overflow) takes the element-wise test."""
+    return math.isfinite(np.add.reduce(a, axis=None)) or bool(np.isfinite(a).all())
+
+
 MIN_JERK_PEAK_SPEED = 1.875
 """Peak speed of a minimum-jerk move of length D over T: 1.875 D / T."""
 
@@ -564,10 +579,10 @@ class TroopMember:
     def _separate(self, own: OwnState, ref: ReferenceSample) -> tuple[ReferenceSample, bool]:
         if not self._known.order:
             return ref, False
-        own_pos = as_vector(own.pos_ned_m, 3, "own_pos_ned_m")
-        own_vel = as_vector(own.vel_ned_m_s, 3, "own_vel")
+        own_pos = _checked3(own.pos_ned_m, "own_pos_ned_m")
+        own_vel = _checked3(own.vel_ned_m_s, "own_vel")
         pos, vel = self._known.extrapolated()
-        if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
+        if not (_all_finite(pos) and _all_finite(vel)):
             raise ValueError("peer positions and velocities must be finite")
         # the followers give way; the leader only at the limit
         params = self._leader_separation if self._mode is Mode.LEAD else self.plan.separation

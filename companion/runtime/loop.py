@@ -201,11 +201,17 @@ class FlightLoop:
                 self.troop.begin_tick(tick)
             plan = seq.update(tick, snap)
             self.control.thrust = seq.thrust  # found by the streams step
-            if self.troop is not None and tick is not None:
-                self.troop.end_tick(self.frame_of(snap), _phase_code(seq.phase), _health(seq))  # type: ignore[operator]
-            if tick is None or plan.send == "none":
+            if tick is None:
                 continue
-            self._send(tick, snap, plan.send, plan.reference)
+            troop = self.troop
+            if troop is not None:  # the swarm sample goes out before the set-point
+                troop.publish_tick(self.frame_of(snap), _phase_code(seq.phase), _health(seq))  # type: ignore[operator]
+            try:
+                if plan.send != "none":
+                    self._send(tick, snap, plan.send, plan.reference)
+            finally:
+                if troop is not None:  # the troop.csv row after it (the SITL waits for it)
+                    troop.write_row()
         assert seq.exit_code is not None
         return seq.exit_code
 
@@ -269,12 +275,13 @@ class FlightLoop:
         self.logs.event(tick.t_s, f"{phase}: pos ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m{err}")
 
 
-_PHASES = list(Phase)
+_PHASE_CODES: dict[Phase | None, int] = {phase: i for i, phase in enumerate(Phase)}
+_PHASE_CODES[None] = 255
 
 
 def _phase_code(phase: Phase | None) -> int:
     """The phase's index in :class:`Phase` (the swarm link's ``phase``), 255 before any."""
-    return _PHASES.index(phase) if phase is not None else 255
+    return _PHASE_CODES[phase]
 
 
 def _health(seq: FlightSequence) -> int:

@@ -61,6 +61,9 @@ MAV_STATE_STANDBY = 3
 MAV_STATE_ACTIVE = 4
 MAV_STATE_CRITICAL = 5
 
+_MODE_NAMES = {mode: mode.name.lower() for mode in Mode}
+"""troop.csv's ``mode`` of each mode."""
+
 _CSV_FIELDS = (
     "t_s", "stamp_ms", "phase", "mode", "leader", "mission_t_s", "slot", "shape",
     "generation", "spacing_m", "peers_fresh", "separation_active", "approaching", "transition",
@@ -142,6 +145,7 @@ class TroopRuntime:
         self._scanned_rx: int | None = None  # the link's rx_samples at the last look-up
         self._scanned_ms: int | None = None  # the tick stamp of that look-up [ms]
         self._held_back = False  # a sample stamped at/after that tick (not usable then)
+        self._row_phase: int | None = None  # phase code of the row publish_tick left
 
     @property
     def views(self) -> Mapping[int, PeerView]:
@@ -267,10 +271,20 @@ class TroopRuntime:
         return out
 
     def end_tick(self, state: VehicleState | None, phase_code: int, health: int) -> None:
-        """Publish the own state when due and write the ``troop.csv`` row."""
+        """Publish the own state when due and write the ``troop.csv`` row
+        (:meth:`publish_tick`, then :meth:`write_row`)."""
+        self.publish_tick(state, phase_code, health)
+        self.write_row()
+
+    def publish_tick(self, state: VehicleState | None, phase_code: int, health: int) -> None:
+        """Publish the own state when due. The loop calls it before the tick's set-point
+        (peers in lockstep rely on it); the ``troop.csv`` row of the tick,
+        :meth:`write_row`, may come after the set-point."""
         tick = self._tick
+        self._row_phase = None
         if tick is None or state is None:
             return
+        self._row_phase = phase_code
         due = self._due(tick)
         out = self.last
         m = self.member
@@ -298,18 +312,27 @@ class TroopRuntime:
                 )
             )
             self.samples_sent += 1
-        if self._csv is not None and out is not None:
-            r = out.reference.pos_ned_m
-            f = self.frame
-            fresh = int(np.count_nonzero(f.age_s[f.order_idx] < self.plan.spec.leader_timeout_s))
-            self._csv.writerow([
-                f"{tick.t_s:.3f}", tick.stamp_ms, phase_code, out.mode.name.lower(),
-                "" if out.leader is None else out.leader, f"{out.mission_t_s:.3f}", m.slot,
-                m.shape, m.generation, f"{m.spacing_m:g}", fresh, int(out.separation_active),
-                int(out.approaching), int(m.in_transition(tick.t_s)), f"{r[0]:.3f}",
-                f"{r[1]:.3f}", f"{r[2]:.3f}",
-            ])  # fmt: skip
-            self.last = None
+
+    def write_row(self) -> None:
+        """The ``troop.csv`` row of the tick :meth:`publish_tick` published for (none when
+        it had no state, or the member no output this tick)."""
+        phase_code, self._row_phase = self._row_phase, None
+        tick = self._tick
+        out = self.last
+        if phase_code is None or tick is None or self._csv is None or out is None:
+            return
+        m = self.member
+        rn, re, rd = out.reference.pos_ned_m.tolist()
+        f = self.frame
+        fresh = int(np.count_nonzero(f.age_s[f.order_idx] < self.plan.spec.leader_timeout_s))
+        self._csv.writerow([
+            f"{tick.t_s:.3f}", tick.stamp_ms, phase_code, _MODE_NAMES[out.mode],
+            "" if out.leader is None else out.leader, f"{out.mission_t_s:.3f}", m.slot,
+            m.shape, m.generation, f"{m.spacing_m:g}", fresh, int(out.separation_active),
+            int(out.approaching), int(m.in_transition(tick.t_s)), f"{rn:.3f}", f"{re:.3f}",
+            f"{rd:.3f}",
+        ])  # fmt: skip
+        self.last = None
 
     def _due(self, tick: Tick) -> bool:
         """Publish now? Lockstep: at stamps on the period grid; speed-up: once per period
