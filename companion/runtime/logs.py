@@ -84,6 +84,17 @@ def _floats(a: Any) -> list[float]:
     return list(np.asarray(a, dtype=float).tolist())
 
 
+_ROW_NUMBERS = 33
+"""Numeric cells of a loop.csv row (``pos_n_m`` .. ``chi2_d``)."""
+_ROW_FORMAT = ",".join(["%.5g"] * _ROW_NUMBERS)
+"""Those cells as csv.writer writes ``f"{v:.5g}"`` strings: ``%.5g`` is the same format."""
+
+
+def _plain(text: str) -> bool:
+    """csv.writer writes ``text`` as it is (no delimiter, quote or line break to quote)."""
+    return type(text) is str and not ("," in text or '"' in text or "\n" in text or "\r" in text)
+
+
 _NAN3 = [math.nan] * 3
 _NAN4 = [math.nan] * 4
 """Empty cells of a missing 3- or 4-vector (copied into the row, never changed)."""
@@ -174,9 +185,32 @@ class RunLogs:
         for k in ("error", "vel_des", "chi1", "chi2"):
             v = t.get(k)
             nums += _NAN3 if v is None else _floats(v)
+        sat = t.get("saturation", ("", "", ""))
+        total = sum(nums)  # NaN when a cell is NaN (or infinities cancel): the csv path
+        if (
+            total == total
+            and len(nums) == _ROW_NUMBERS
+            and type(stamp_ms) is int
+            and type(thrust) is float
+            and type(thrust_norm) is float
+            and type(sat) is tuple
+            and len(sat) == 3
+            and type(sat[0]) is int
+            and type(sat[1]) is int
+            and type(sat[2]) is int
+            and _plain(phase)
+            and _plain(guard)
+            and self._csv_file is not None
+        ):
+            # the usual control row: every cell a number or a plain word, so csv would
+            # neither quote nor leave a cell empty; one format operation, one write
+            s0, s1, s2 = sat
+            self._csv_file.write(f"{t_s:.3f},{stamp_ms},{phase},{_ROW_FORMAT % tuple(nums)},"
+                                 f"{s0},{s1},{s2},{guard}\r\n")  # fmt: skip
+            return
         vals: list[Any] = [f"{t_s:.3f}", stamp_ms, phase]
         vals += [f"{v:.5g}" if v == v else "" for v in nums]  # v != v: NaN
-        vals += list(t.get("saturation", ("", "", "")))
+        vals += list(sat)
         vals.append(guard)
         self._csv.writerow(vals)
 

@@ -122,14 +122,48 @@ def _random_row(rng: np.random.Generator, i: int) -> tuple[Any, ...]:
     )  # fmt: skip
 
 
+def _hostile_row(rng: np.random.Generator, i: int) -> tuple[Any, ...]:
+    """A control row (the fast path's case) with one odd cell: infinities, NaN, numpy or
+    int scalars, lists, words csv must quote, a short vector."""
+    row = list(_random_row(rng, 1))
+    terms = dict(row[10])
+    kind = i % 12
+    if kind == 0:
+        row[3] = np.array([math.inf, -math.inf, 1.0])
+    elif kind == 1:
+        row[4] = np.array([math.inf, 2.0, 3.0])  # one infinity: no NaN in the sum
+    elif kind == 2:
+        row[9] = np.float32(0.5)
+    elif kind == 3:
+        row[9] = 1
+    elif kind == 4:
+        row[1] = np.int64(12345)
+    elif kind == 5:
+        terms["saturation"] = (np.int64(1), 0, -1)
+    elif kind == 6:
+        row[2] = 'a "quoted" phase'
+    elif kind == 7:
+        row[11] = "line\nbreak"
+    elif kind == 8:
+        row[3] = [1.0, 2, 3.5]
+    elif kind == 9:
+        terms["thrust_norm"] = np.float64(0.25)
+    elif kind == 10:
+        row[3] = np.array([1.0, 2.0])  # short: 36 numbers
+    else:
+        row[0] = 1e300
+    row[10] = terms
+    return tuple(row)
+
+
 def test_row_matches_the_original(tmp_path: Path) -> None:
     rng = np.random.default_rng(9)
     logs = RunLogs(tmp_path, "t", echo=False)
     want = io.StringIO(newline="")
     w = csv.writer(want)
     w.writerow(("header",))
-    for i in range(2000):
-        row = _random_row(rng, i)
+    for i in range(3000):
+        row = _random_row(rng, i) if i < 2000 else _hostile_row(rng, i)
         logs.row(*row)
         w.writerow(_frozen_row(*row))
     logs.close()
