@@ -126,6 +126,16 @@ def quat_from_matrix(r: ArrayLike) -> FloatArray:
     if m.shape != (3, 3):
         raise ValueError(f"expected a 3x3 matrix, got shape {m.shape}")
     (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m.tolist()
+    return np.array(quat_of_elements(m00, m01, m02, m10, m11, m12, m20, m21, m22))
+
+
+def quat_of_elements(
+    m00: float, m01: float, m02: float,
+    m10: float, m11: float, m12: float,
+    m20: float, m21: float, m22: float,
+) -> tuple[float, float, float, float]:  # fmt: skip
+    """:func:`quat_from_matrix` of the matrix with rows ``(m00, m01, m02)``, ... given as
+    floats, as four floats ``(w, x, y, z)`` (the same operations: the same bits)."""
     tr = m00 + m11 + m22
     i, best = 0, tr  # the first largest of (tr, m00, m11, m22), as argmax picks
     for k, c in ((1, m00), (2, m11), (3, m22)):
@@ -143,11 +153,12 @@ def quat_from_matrix(r: ArrayLike) -> FloatArray:
     else:
         s = 2.0 * math.sqrt(max(1.0 + m22 - m00 - m11, 0.0))
         q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    qw, qx, qy, qz = q
+    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     if not math.isfinite(n) or n < 1e-12:
         raise ValueError(f"cannot normalize quaternion {list(q)}")
-    sign = -1.0 if q[0] < 0.0 else 1.0
-    return np.array([sign * c / n for c in q])
+    sign = -1.0 if qw < 0.0 else 1.0
+    return (sign * qw / n, sign * qx / n, sign * qy / n, sign * qz / n)
 
 
 def quat_from_euler_zyx(

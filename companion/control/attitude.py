@@ -36,6 +36,7 @@ Departures from the paper
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -85,7 +86,7 @@ class AttitudeSetpoint:
 
     @classmethod
     def of_quaternion(
-        cls, q_frd_to_ned: list[float], thrust_norm: float, thrust_n: float | None = None
+        cls, q_frd_to_ned: Sequence[float], thrust_norm: float, thrust_n: float | None = None
     ) -> AttitudeSetpoint:
         """``AttitudeSetpoint(q, thrust_norm, None, thrust_n)`` from four floats [w, x, y, z],
         without the array round trips: the same checks and errors, and the normalisation

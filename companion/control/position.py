@@ -45,7 +45,7 @@ from companion.control import backstepping as bs
 from companion.control.attitude import AttitudeSetpoint
 from companion.control.references import ReferenceSample
 from uavcore.airframe import GRAVITY_M_S2
-from uavcore.rotation import FloatArray, as_vector, quat_from_matrix
+from uavcore.rotation import FloatArray, as_vector, quat_from_matrix, quat_of_elements
 
 ThrustMapping = Literal["max_thrust", "hover_thrust"]
 """How newtons map to ``thrust_norm`` (see the module docstring, item 5)."""
@@ -337,6 +337,12 @@ def limit_thrust_vector(
 def _attitude_matrix(fx: float, fy: float, fz: float, yaw_rad: float) -> list[list[float]]:
     """Rows of the FRD-to-NED rotation whose -z body axis is along the force [N] and whose
     Z-Y-X yaw is ``yaw_rad`` (see :func:`attitude_from_thrust`)."""
+    e = _attitude_elements(fx, fy, fz, yaw_rad)
+    return [list(e[0:3]), list(e[3:6]), list(e[6:9])]
+
+
+def _attitude_elements(fx: float, fy: float, fz: float, yaw_rad: float) -> tuple[float, ...]:
+    """:func:`_attitude_matrix` as its nine elements, row by row."""
     n = math.sqrt(fx * fx + fy * fy + fz * fz)
     if n <= 0.0 or fz >= 0.0:
         raise ValueError(f"force_ned_n: must point upward (z < 0), got {[fx, fy, fz]}")
@@ -348,7 +354,7 @@ def _attitude_matrix(fx: float, fy: float, fz: float, yaw_rad: float) -> list[li
     xn = math.sqrt(xx * xx + xy * xy + xz * xz)  # non-zero: z_b has a positive down part
     xx, xy, xz = xx / xn, xy / xn, xz / xn
     yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
-    return [[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]]
+    return (xx, yx, zx, xy, yy, zy, xz, yz, zz)
 
 
 def attitude_from_thrust(force_ned_n: FloatArray, yaw_rad: float) -> FloatArray:
@@ -439,10 +445,8 @@ def step(
     )
     f = np.array((fx, fy, fz))
     thrust_n = _norm(f)
-    q = quat_from_matrix(_attitude_matrix(fx, fy, fz, ref.yaw_rad))
-    sp = AttitudeSetpoint.of_quaternion(
-        q.tolist(), thrust_norm_from_newtons(params, thrust_n), thrust_n
-    )
+    q = quat_of_elements(*_attitude_elements(fx, fy, fz, ref.yaw_rad))
+    sp = AttitudeSetpoint.of_quaternion(q, thrust_norm_from_newtons(params, thrust_n), thrust_n)
     out = PositionOutput(
         setpoint=sp,
         error_ned_m=np.array((ex, ey, ez)),
