@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -66,9 +67,9 @@ class ReferenceSample:
     @classmethod
     def of_floats(
         cls,
-        pos_ned_m: tuple[float, float, float],
-        vel_ned_m_s: tuple[float, float, float],
-        acc_ned_m_s2: tuple[float, float, float],
+        pos_ned_m: Sequence[float],
+        vel_ned_m_s: Sequence[float],
+        acc_ned_m_s2: Sequence[float],
         yaw_rad: float,
     ) -> ReferenceSample:
         """The sample of three float triples [m, m/s, m/s^2] and a yaw [rad]: the same

@@ -60,12 +60,20 @@ class TabulatedReference:
             i = int(np.searchsorted(t, t_s, side="right")) - 1
             w = (t_s - t[i]) / (t[i + 1] - t[i])
         j = min(i + 1, len(t) - 1)
-
-        def lerp(a: NDArray[np.float64]) -> NDArray[np.float64]:
-            return (1.0 - w) * a[i] + w * a[j]
-
-        return ReferenceSample(
-            lerp(self.pos_ned_m), lerp(self.vel_ned_m_s), lerp(self.acc_ned_m_s2), self.yaw_rad
+        # (1 - w) a[i] + w a[j] per element, in floats (the same operations as on the rows)
+        w = float(w)
+        u = 1.0 - w
+        p0, p1, p2 = self.pos_ned_m[i].tolist()
+        q0, q1, q2 = self.pos_ned_m[j].tolist()
+        v0, v1, v2 = self.vel_ned_m_s[i].tolist()
+        b0, b1, b2 = self.vel_ned_m_s[j].tolist()
+        a0, a1, a2 = self.acc_ned_m_s2[i].tolist()
+        c0, c1, c2 = self.acc_ned_m_s2[j].tolist()
+        return ReferenceSample.of_floats(
+            (u * p0 + w * q0, u * p1 + w * q1, u * p2 + w * q2),
+            (u * v0 + w * b0, u * v1 + w * b1, u * v2 + w * b2),
+            (u * a0 + w * c0, u * a1 + w * c1, u * a2 + w * c2),
+            self.yaw_rad,
         )
 
 

@@ -100,6 +100,24 @@ def _all_finite(a: FloatArray) -> bool:
     return math.isfinite(np.add.reduce(a, axis=None)) or bool(np.isfinite(a).all())
 
 
+def _lead_target(
+    p: ReferenceSample, off: FloatArray, rate: FloatArray, heading: bool
+) -> ReferenceSample:
+    """The LEAD branch of :meth:`TroopMember._target` in floats: the path sample ``p``
+    plus the own offset [m] and its rate [m/s] (turned by the path's yaw when
+    ``heading``), the same operations as the array code, so the same bits."""
+    ox, oy, oz = off.tolist()
+    rx, ry, rz = rate.tolist()
+    if heading:  # rotate_offsets_ned_m of both rows (p.yaw_rad is finite: a sample's)
+        c, s = math.cos(p.yaw_rad), math.sin(p.yaw_rad)
+        ox, oy = c * ox - s * oy, s * ox + c * oy
+        rx, ry = c * rx - s * ry, s * rx + c * ry
+    px, py, pz = p.pos_ned_m.tolist()
+    vx, vy, vz = p.vel_ned_m_s.tolist()
+    return ReferenceSample.of_floats((px + ox, py + oy, pz + oz), (vx + rx, vy + ry, vz + rz),
+                                     p.acc_ned_m_s2.tolist(), p.yaw_rad)  # fmt: skip
+
+
 MIN_JERK_PEAK_SPEED = 1.875
 """Peak speed of a minimum-jerk move of length D over T: 1.875 D / T."""
 
@@ -454,6 +472,8 @@ class TroopMember:
         if self._mode is Mode.LEAD:
             off, rate, _ = self._own_offset(t_s)
             p = self.plan.path.reference.sample(max(self._mission_t, 0.0))
+            if frame in ("mission", "heading"):
+                return _lead_target(p, off, rate, frame == "heading")
             r = rotate_offsets_ned_m(np.vstack([off, rate]), p.yaw_rad, frame)
             return ReferenceSample(p.pos_ned_m + r[0], p.vel_ned_m_s + r[1], p.acc_ned_m_s2,
                                    p.yaw_rad)  # fmt: skip

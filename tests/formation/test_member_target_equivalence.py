@@ -199,3 +199,79 @@ def test_fast_path_is_taken_for_float_views() -> None:
             if max(float(np.max(np.abs(a))) for a in big) > 1e300:
                 continue  # may overflow the fast path's finite sum: the array code
             assert m._follow_target(t_s, view, age) is not None
+
+
+# --- the leader's target and the tabulated path --------------------------------------------
+
+
+def _frozen_lead_target(m: TroopMember, t_s: float) -> ReferenceSample:
+    frame = m.plan.spec.frame
+    off, rate, _ = m._own_offset(t_s)
+    p = m.plan.path.reference.sample(max(m._mission_t, 0.0))
+    r = _frozen_rotate(np.vstack([off, rate]), p.yaw_rad, frame)
+    return ReferenceSample(p.pos_ned_m + r[0], p.vel_ned_m_s + r[1], p.acc_ned_m_s2, p.yaw_rad)
+
+
+def _frozen_tabulated_sample(ref: Any, t_s: float) -> ReferenceSample:
+    t = ref.t_s
+    if t_s <= t[0]:
+        i, w = 0, 0.0
+    elif t_s >= t[-1]:
+        last = len(t) - 1
+        return ReferenceSample(ref.pos_ned_m[last], np.zeros(3), np.zeros(3), ref.yaw_rad)
+    else:
+        i = int(np.searchsorted(t, t_s, side="right")) - 1
+        w = (t_s - t[i]) / (t[i + 1] - t[i])
+    j = min(i + 1, len(t) - 1)
+
+    def lerp(a: Any) -> Any:
+        return (1.0 - w) * a[i] + w * a[j]
+
+    return ReferenceSample(
+        lerp(ref.pos_ned_m), lerp(ref.vel_ned_m_s), lerp(ref.acc_ned_m_s2), ref.yaw_rad
+    )
+
+
+def _obstacle_plan(frame: str) -> TroopPlan:
+    path = ROOT / "configs" / "missions" / "paper_obstacles.toml"
+    m = load_mission(path)
+    assert m.formation is not None
+    spec = dataclasses.replace(m.formation, frame=frame)  # type: ignore[arg-type]
+    return troop_plan(dataclasses.replace(m, formation=spec), path)
+
+
+def _yawed_plan(frame: str) -> TroopPlan:
+    """A plan whose path turns the offsets: a tabulated path at yaw 0.7 rad."""
+    plan = _obstacle_plan(frame)
+    ref = dataclasses.replace(plan.path.reference, yaw_rad=0.7)  # type: ignore[type-var]
+    return dataclasses.replace(plan, path=dataclasses.replace(plan.path, reference=ref))
+
+
+@pytest.mark.parametrize("frame", ["mission", "heading"])
+@pytest.mark.parametrize("mission", ["free", "obstacles", "yawed"])
+def test_lead_target_is_bitwise_the_original(frame: str, mission: str) -> None:
+    plan = {"free": _plan, "obstacles": _obstacle_plan, "yawed": _yawed_plan}[mission](frame)
+    rng = np.random.default_rng(7 + len(frame) + len(mission))
+    raised = 0
+    for _ in range(1500):
+        m, t_s, _, _ = _case(rng, plan)
+        m._mode = Mode.LEAD
+        m._mission_t = float(rng.choice([-1.0, rng.uniform(0.0, plan.path.duration_s + 5.0)]))
+        m2 = TroopMember(plan, m.member)
+        m2.__dict__.update(m.__dict__)
+        m2._transition = dataclasses.replace(m._transition) if m._transition else None
+        new = _run(m._target, t_s, None, None, 0.0)
+        old = _run(_frozen_lead_target, m2, t_s)
+        assert new == old, (frame, mission, t_s)
+        raised += new[0] == "raised"
+    assert raised > 0  # the hostile offsets reached the checks
+
+
+def test_tabulated_sample_is_bitwise_the_original() -> None:
+    ref = _obstacle_plan("mission").path.reference
+    t = ref.t_s
+    rng = np.random.default_rng(5)
+    times = [float(x) for x in rng.uniform(-1.0, float(t[-1]) + 1.0, size=3000)]
+    times += [float(x) for x in t[:50]] + [float(t[-1]), float(t[0]), 0.0]
+    for t_s in times:
+        assert _run(ref.sample, t_s) == _run(_frozen_tabulated_sample, ref, t_s), t_s
