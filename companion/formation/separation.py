@@ -169,7 +169,7 @@ def separation_correction_rows(
     # distance test first, so a large fleet costs one numpy call, not one loop pass per peer
     off = peers - pos
     near = np.add.reduce(off * off, axis=1) < (p.activation_distance_m + 1e-6) ** 2
-    if not near.any():  # the usual case: exactly the zeros the loop below would give
+    if not np.logical_or.reduce(near):  # (near.any() without its wrapper) the usual case: exactly the zeros the loop below would give
         return SeparationCorrection(np.zeros(3), np.zeros(3), np.zeros(3), active=False)
     push = np.zeros(3)
     vpush = np.zeros(3)

@@ -121,6 +121,19 @@ class ThrustConfig:
     speed_dn_m_s: float = 1.5
 
 
+_PHASE_HANDLERS = {
+    Phase.HEALTH: "_health",
+    Phase.PRESTREAM: "_prestream",
+    Phase.ARM: "_arm",
+    Phase.OFFBOARD: "_offboard",
+    Phase.TAKEOFF: "_takeoff",
+    Phase.MISSION: "_mission",
+    Phase.LAND: "_land",
+    Phase.AUTOLAND: "_autoland",
+}
+"""The :class:`FlightSequence` method that runs each phase's ticks (by name)."""
+
+
 class FlightSequence:
     """The flight (or ``--check``) sequence of one vehicle (see the module docstring).
 
@@ -361,17 +374,7 @@ class FlightSequence:
             return self._monitor(snap)
         if self.phase is Phase.DONE or tick is None:
             return TickPlan("none")
-        handler = {
-            Phase.HEALTH: self._health,
-            Phase.PRESTREAM: self._prestream,
-            Phase.ARM: self._arm,
-            Phase.OFFBOARD: self._offboard,
-            Phase.TAKEOFF: self._takeoff,
-            Phase.MISSION: self._mission,
-            Phase.LAND: self._land,
-            Phase.AUTOLAND: self._autoland,
-        }[self.phase]  # type: ignore[index]
-        plan = handler(snap)
+        plan: TickPlan = getattr(self, _PHASE_HANDLERS[self.phase])(snap)  # type: ignore[index]
         quiet = (Phase.ENDING, Phase.MONITOR, Phase.DONE)
         if plan.send == "none" and self.lockstep and self.phase not in quiet:
             return TickPlan("idle")  # lockstep: every tick is answered until the end
