@@ -18,7 +18,9 @@ error clamp, the limits and the anti-windup all take turns):
   :func:`companion.link.attitude_packet.pack_attitude_target`;
 - ``PymavlinkLink.send_attitude``: the link's whole send path (pack, the dummy file's
   write instead of ``sendto``, the tlog record to a temporary file);
-- ``tick``: all of the above in the order of a tick (control, guard, send, track, row).
+- ``tick``: all of the above in the order of a tick (control, guard, send, track, row);
+- ``tick until the set-point is out``: its part before and with ``send_attitude``
+  (control, guard, send), the lockstep critical path; track and row come after.
 """
 
 from __future__ import annotations
@@ -179,6 +181,12 @@ def main() -> int:
                  r.vel_ned_m_s, sp.q_frd_to_ned, sp.thrust, terms_of(res),
                  reason or "ok")  # fmt: skip
 
+    def do_until_sent() -> None:
+        s, r = nxt_tick()
+        res = control.step(s, r, period_s)
+        sp, _ = guard.filter(res.q_frd_to_ned, res.thrust)
+        link.send_attitude(AttitudeCommand(123456, sp.q_frd_to_ned, sp.thrust))
+
     print(f"machine: {machine_line()}")
     print(
         f"companion tick: {AIRFRAME}, paper leader reference, {TICKS} ticks cycled; "
@@ -195,6 +203,7 @@ def main() -> int:
         ("SET_ATTITUDE_TARGET, attitude_packet", do_packer),
         ("PymavlinkLink.send_attitude", do_send),
         ("tick (all of the above + track)", do_tick),
+        ("tick until the set-point is out", do_until_sent),
     ):
         print(f"{name:<38} {per_call_us(fn, clock=time.process_time):>12.1f}")
     logs.close()

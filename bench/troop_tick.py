@@ -11,9 +11,11 @@ sample every 100 ms on the lockstep grid, flying its slot on the troop path (pos
 velocity, mission time). Every 20 ms tick, before the timed part, the fake link is
 given the samples stamped before that tick, counted in its ``rx_samples`` as the swarm
 link does (receiving them is the link's cost, see bench/swarm.py). Timed, with
-``time.process_time()``: ``begin_tick`` + ``step`` + ``end_tick`` (views, loss
-detection, mode, reference, separation, the own sample published every 5th tick to
-the fake link, the ``troop.csv`` row).
+``time.process_time()``: ``begin_tick`` + ``step`` + ``publish_tick`` + ``write_row``
+(views, loss detection, mode, reference, separation, the own sample published every 5th
+tick to the fake link, the ``troop.csv`` row). *after set-point* is the part of the follower-in-slot
+figure the loop runs after the tick's SET_ATTITUDE_TARGET (:meth:`TroopRuntime.write_row`,
+the ``troop.csv`` row): it is off the lockstep critical path.
 
 Cases (the own vehicle's state):
 
@@ -140,8 +142,9 @@ def peer_samples(plan: TroopPlan, own: int, last_ms: int) -> list[SwarmSample]:
     return out
 
 
-def run_case(plan: TroopPlan, case: str, ticks: int) -> float:
-    """CPU us per tick (begin_tick + step + end_tick) of one fresh runtime."""
+def run_case(plan: TroopPlan, case: str, ticks: int) -> tuple[float, float]:
+    """CPU us per tick of one fresh runtime: the whole tick (begin_tick + step +
+    publish_tick + write_row, the loop's calls) and its write_row part."""
     own = 0 if case == "leader" else 1
     off_m = np.array([-6.0, 14.0, 0.0]) if case == "follower 15 m off" else np.zeros(3)
     last_ms = START_MS + (WARMUP_TICKS + ticks) * TICK_MS
@@ -151,7 +154,7 @@ def run_case(plan: TroopPlan, case: str, ticks: int) -> float:
         rt = TroopRuntime(plan, own, link, logs, stamp_ages=True, lockstep=True,  # type: ignore[arg-type]
                           publish_hz=1000.0 / PUBLISH_MS)  # fmt: skip
         rt.open(Path(tmp))
-        cpu = 0.0
+        cpu = after = 0.0
         try:
             for k in range(WARMUP_TICKS + ticks):
                 stamp = START_MS + k * TICK_MS
@@ -164,15 +167,19 @@ def run_case(plan: TroopPlan, case: str, ticks: int) -> float:
                 t0 = time.process_time()
                 rt.begin_tick(tick)
                 rt.step(state)
-                rt.end_tick(state, 6, 4)
+                rt.publish_tick(state, 6, 4)
+                t1 = time.process_time()
+                rt.write_row()
+                t2 = time.process_time()
                 if k >= WARMUP_TICKS:
-                    cpu += time.process_time() - t0
+                    cpu += t2 - t0
+                    after += t2 - t1
         finally:
             rt.close()
             logs.close()
     if link.published == 0:
         raise RuntimeError("troop tick bench: the runtime published nothing")
-    return cpu / ticks * 1e6
+    return cpu / ticks * 1e6, after / ticks * 1e6
 
 
 def main() -> None:
@@ -184,20 +191,22 @@ def main() -> None:
     t_start = time.monotonic()
     print(f"machine: {machine_line()}")
     print(
-        "troop tick: TroopRuntime begin_tick + step + end_tick, fake link, lockstep, diamond "
-        f"10 m; CPU us per tick (time.process_time), median of {args.repeats} x {args.ticks}"
+        "troop tick: TroopRuntime begin_tick + step + publish_tick + write_row, fake link, "
+        "lockstep, diamond 10 m; CPU us per tick (time.process_time), "
+        f"median of {args.repeats} x {args.ticks}"
     )
     print()
-    print(f"     N  {CASES[0]:>17}  {CASES[1]:>17}  {CASES[2]:>17}  fleet cores (N x 50 Hz)")
-    print("-" * 88)
+    print(f"     N  {CASES[0]:>17}  {'after set-point':>15}  {CASES[1]:>17}  {CASES[2]:>17}"
+          "  fleet cores (N x 50 Hz)")  # fmt: skip
+    print("-" * 105)
     for n in args.sizes:
         plan = bench_plan(n)
-        us = [
-            statistics.median(run_case(plan, case, args.ticks) for _ in range(args.repeats))
-            for case in CASES
-        ]
+        runs = [[run_case(plan, case, args.ticks) for _ in range(args.repeats)] for case in CASES]
+        us = [statistics.median(r[0] for r in case_runs) for case_runs in runs]
+        after = statistics.median(r[1] for r in runs[0])
         cores = n * 50.0 * us[0] / 1e6
-        print(f"{n:6d}  {us[0]:17.1f}  {us[1]:17.1f}  {us[2]:17.1f}  {cores:23.2f}")
+        print(f"{n:6d}  {us[0]:17.1f}  {after:15.1f}  {us[1]:17.1f}  {us[2]:17.1f}  "
+              f"{cores:23.2f}")  # fmt: skip
     print()
     print(f"(whole run {time.monotonic() - t_start:.0f} s)")
 

@@ -237,7 +237,7 @@ class KnownPeers:
     def acc_list(self, member: int) -> list[float]:
         """:meth:`acc_of` as a new list of three floats [m/s^2]."""
         r = self._row[member] if 0 <= member < self.n else -1
-        return self._acc[r].tolist() if r >= 0 else [0.0, 0.0, 0.0]  # type: ignore[no-any-return]
+        return self._acc[r].tolist() if r >= 0 else [0.0, 0.0, 0.0]
 
     def pos_of(self, member: int) -> FloatArray:
         """Position [m] of the last view of heard ``member`` (read-only use)."""

@@ -81,7 +81,7 @@ _F64 = np.dtype(float)
 def _floats3(a: object) -> list[float] | None:
     """The three floats of a float64 array of shape (3,), None for anything else."""
     if type(a) is np.ndarray and a.dtype is _F64 and a.shape == (3,):
-        return a.tolist()  # type: ignore[no-any-return]
+        return a.tolist()
     return None
 
 
@@ -494,9 +494,7 @@ class TroopMember:
         assert self._hold_ned_m is not None
         return ReferenceSample(self._hold_ned_m, np.zeros(3), np.zeros(3), yaw)
 
-    def _follow_target(
-        self, t_s: float, leader: PeerView, age_s: float
-    ) -> ReferenceSample | None:
+    def _follow_target(self, t_s: float, leader: PeerView, age_s: float) -> ReferenceSample | None:
         """The FOLLOW branch of :meth:`_target` in floats: the same operations in the same
         order as the array code below it, so the same bits
         (tests/formation/test_member_target_equivalence.py). None when anything is

@@ -169,7 +169,9 @@ def separation_correction_rows(
     # distance test first, so a large fleet costs one numpy call, not one loop pass per peer
     off = peers - pos
     near = np.add.reduce(off * off, axis=1) < (p.activation_distance_m + 1e-6) ** 2
-    if not np.logical_or.reduce(near):  # (near.any() without its wrapper) the usual case: exactly the zeros the loop below would give
+    # the usual case, and exactly the zeros the loop below would give (near.any() without
+    # its Python wrapper)
+    if not np.logical_or.reduce(near):
         return SeparationCorrection(np.zeros(3), np.zeros(3), np.zeros(3), active=False)
     push = np.zeros(3)
     vpush = np.zeros(3)

@@ -8,7 +8,12 @@ from typing import Any
 
 import numpy as np
 
-from uavcore.rotation import quat_from_euler_zyx, quat_from_matrix, quat_of_elements, rotation_matrix
+from uavcore.rotation import (
+    quat_from_euler_zyx,
+    quat_from_matrix,
+    quat_of_elements,
+    rotation_matrix,
+)
 
 
 def _frozen_quat_from_matrix(r: Any) -> np.ndarray:
