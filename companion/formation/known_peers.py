@@ -20,6 +20,7 @@ the rows whose view changed cost Python work.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
@@ -39,6 +40,9 @@ ACC_ESTIMATE_MAX_GAP_S = 0.5
 NEW_SAMPLE_S = 1e-6
 """A view whose sample time (tick time minus age) is later than the last one used by
 more than this [s] updates the acceleration estimate."""
+FLOAT_PEERS = 8
+"""Up to this many peers, :meth:`KnownPeers.all_farther_than` loops in floats (beyond,
+its numpy-free loop would cost more than the caller's array path)."""
 _max = np.maximum.reduce  # ndarray.max() without its Python wrapper (per-tick hot path)
 _NEAR_TIE = 1e-9
 """Relative band within which squared distances (or norms against the bound) are
@@ -255,6 +259,32 @@ class KnownPeers:
         out = pos.copy()
         out[live] += vel[live] * age[live, None]
         return out, np.where(live[:, None], vel, 0.0)
+
+    def all_farther_than(self, x: float, y: float, z: float, radius_m: float) -> bool:
+        """Every heard peer's position now (as :meth:`extrapolated` gives it) is farther
+        than ``radius_m`` [m] from ``(x, y, z)`` [m], and its position and velocity are
+        finite. In floats, for at most FLOAT_PEERS peers; False when not so, when unsure
+        (more peers, NaN) or when the float distance is within rounding of the radius, so
+        that the caller then takes its array path."""
+        h = self._h
+        if h > FLOAT_PEERS:
+            return False
+        pos = self._pos[:h].tolist()
+        vel = self._vel[:h].tolist()
+        age = self._age[:h].tolist()
+        live = None if self._live is None else self._live.tolist()
+        r2 = radius_m * radius_m
+        for i in range(h):
+            px, py, pz = pos[i]
+            vx, vy, vz = vel[i]
+            if live is None or live[i]:
+                a = age[i]
+                px, py, pz = px + vx * a, py + vy * a, pz + vz * a
+            dx, dy, dz = px - x, py - y, pz - z
+            d2 = dx * dx + dy * dy + dz * dz
+            if not (d2 > r2 and math.isfinite(d2 + vx + vy + vz)):
+                return False
+        return True
 
     def nearest(self, p_ned_m: FloatArray) -> int | None:
         """The heard peer whose last position is nearest ``p_ned_m`` [m] (None if none);

@@ -71,6 +71,10 @@ from uavcore.rotation import FloatArray, as_vector
 LEADER_MARGIN_M = 1.0
 """The leader's separation term acts only this close to the protected region [m]: the
 followers give way (their full margin), so the leader's path is not pushed about."""
+SEPARATION_SURE_M = 1e-3
+"""A peer farther than the separation reach plus this [m] (in a float distance that may
+round differently from the separation's own) cannot push: far beyond any rounding, and
+the separation term's own test has a margin of 1e-6 m, its weight none beyond the reach."""
 STEER_BAND_M = 5.0
 """Beyond the separation reach, the approach steers round a peer over this band [m]."""
 
@@ -597,13 +601,23 @@ class TroopMember:
     def _separate(self, own: OwnState, ref: ReferenceSample) -> tuple[ReferenceSample, bool]:
         if not self._known.order:
             return ref, False
+        # the followers give way; the leader only at the limit
+        params = self._leader_separation if self._mode is Mode.LEAD else self.plan.separation
+        op, ov = _floats3(own.pos_ned_m), _floats3(own.vel_ned_m_s)
+        if (
+            op is not None
+            and ov is not None
+            and math.isfinite(op[0] + op[1] + op[2] + ov[0] + ov[1] + ov[2])
+            and self._known.all_farther_than(
+                op[0], op[1], op[2], params.activation_distance_m + SEPARATION_SURE_M
+            )
+        ):
+            return ref, False  # no peer within reach: the term below is zero, inactive
         own_pos = _checked3(own.pos_ned_m, "own_pos_ned_m")
         own_vel = _checked3(own.vel_ned_m_s, "own_vel")
         pos, vel = self._known.extrapolated()
         if not (_all_finite(pos) and _all_finite(vel)):
             raise ValueError("peer positions and velocities must be finite")
-        # the followers give way; the leader only at the limit
-        params = self._leader_separation if self._mode is Mode.LEAD else self.plan.separation
         c = separation_correction_rows(own_pos, pos, params, own_vel, vel)
         if not c.active:
             return ref, False
