@@ -90,7 +90,7 @@ _ROW_FORMAT = ",".join(["%.5g"] * _ROW_NUMBERS)
 """Those cells as csv.writer writes ``f"{v:.5g}"`` strings: ``%.5g`` is the same format."""
 
 
-def _plain(text: str) -> bool:
+def plain_csv_cell(text: str) -> bool:
     """csv.writer writes ``text`` as it is (no delimiter, quote or line break to quote)."""
     return type(text) is str and not ("," in text or '"' in text or "\n" in text or "\r" in text)
 
@@ -198,8 +198,8 @@ class RunLogs:
             and type(sat[0]) is int
             and type(sat[1]) is int
             and type(sat[2]) is int
-            and _plain(phase)
-            and _plain(guard)
+            and plain_csv_cell(phase)
+            and plain_csv_cell(guard)
             and self._csv_file is not None
         ):
             # the usual control row: every cell a number or a plain word, so csv would
