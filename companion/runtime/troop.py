@@ -49,7 +49,7 @@ from companion.formation.plan import TroopPlan
 from companion.formation.shapes import SHAPES
 from companion.link.telemetry import VehicleState
 from companion.runtime.clock import Tick
-from companion.runtime.logs import RunLogs, plain_csv_cell
+from companion.runtime.logs import RunLogs
 from companion.swarm.link import SwarmLink
 from companion.swarm.sample import ShapeCommand, SwarmSample
 
@@ -64,8 +64,6 @@ MAV_STATE_CRITICAL = 5
 _MODE_NAMES = {mode: mode.name.lower() for mode in Mode}
 """troop.csv's ``mode`` of each mode."""
 
-_ROW_FORMAT = ",".join(["%s"] * 17) + "\r\n"
-"""A troop.csv row of cells none of which csv.writer quotes (its ``str()`` of each)."""
 
 _CSV_FIELDS = (
     "t_s", "stamp_ms", "phase", "mode", "leader", "mission_t_s", "slot", "shape",
@@ -335,11 +333,7 @@ class TroopRuntime:
             int(out.approaching), int(m.in_transition(tick.t_s)), f"{rn:.3f}", f"{re:.3f}",
             f"{rd:.3f}",
         )  # fmt: skip
-        if self._csv_file is not None and plain_csv_cell(m.shape):
-            # csv.writer would write every cell as str() of it, unquoted: one write
-            self._csv_file.write(_ROW_FORMAT % cells)
-        else:
-            self._csv.writerow(cells)
+        self._csv.writerow(cells)
         self.last = None
 
     def _due(self, tick: Tick) -> bool:
