@@ -51,6 +51,7 @@ longer (tests/data/formation_thresholds.toml, "crossing").
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
@@ -70,8 +71,55 @@ from uavcore.rotation import FloatArray, as_vector
 LEADER_MARGIN_M = 1.0
 """The leader's separation term acts only this close to the protected region [m]: the
 followers give way (their full margin), so the leader's path is not pushed about."""
+SEPARATION_SURE_M = 1e-3
+"""A peer farther than the separation reach plus this [m] (in a float distance that may
+round differently from the separation's own) cannot push: far beyond any rounding, and
+the separation term's own test has a margin of 1e-6 m, its weight none beyond the reach."""
 STEER_BAND_M = 5.0
 """Beyond the separation reach, the approach steers round a peer over this band [m]."""
+
+
+_F64 = np.dtype(float)
+
+
+def _floats3(a: object) -> list[float] | None:
+    """The three floats of a float64 array of shape (3,), None for anything else."""
+    if type(a) is np.ndarray and a.dtype is _F64 and a.shape == (3,):
+        return a.tolist()
+    return None
+
+
+def _checked3(a: object, name: str) -> FloatArray:
+    """``as_vector(a, 3, name)`` for read-only use: a finite float64 array of shape (3,)
+    is returned as it is (not copied); anything else goes through as_vector."""
+    v = _floats3(a)
+    if v is not None and math.isfinite(v[0] + v[1] + v[2]):
+        return a  # type: ignore[return-value]
+    return as_vector(a, 3, name)  # type: ignore[arg-type]
+
+
+def _all_finite(a: FloatArray) -> bool:
+    """Every element of ``a`` is finite: a finite sum says so (NaN and infinities make it
+    non-finite); only a non-finite sum (or an overflow) takes the element-wise test."""
+    return math.isfinite(np.add.reduce(a, axis=None)) or bool(np.isfinite(a).all())
+
+
+def _lead_target(
+    p: ReferenceSample, off: FloatArray, rate: FloatArray, heading: bool
+) -> ReferenceSample:
+    """The LEAD branch of :meth:`TroopMember._target` in floats: the path sample ``p``
+    plus the own offset [m] and its rate [m/s] (turned by the path's yaw when
+    ``heading``), the same operations as the array code, so the same bits."""
+    ox, oy, oz = off.tolist()
+    rx, ry, rz = rate.tolist()
+    if heading:  # rotate_offsets_ned_m of both rows (p.yaw_rad is finite: a sample's)
+        c, s = math.cos(p.yaw_rad), math.sin(p.yaw_rad)
+        ox, oy = c * ox - s * oy, s * ox + c * oy
+        rx, ry = c * rx - s * ry, s * rx + c * ry
+    px, py, pz = p.pos_ned_m.tolist()
+    vx, vy, vz = p.vel_ned_m_s.tolist()
+    return ReferenceSample.of_floats((px + ox, py + oy, pz + oz), (vx + rx, vy + ry, vz + rz),
+                                     p.acc_ned_m_s2.tolist(), p.yaw_rad)  # fmt: skip
 
 
 MIN_JERK_PEAK_SPEED = 1.875
@@ -191,6 +239,8 @@ class TroopMember:
         self.slot_of_member = list(range(plan.n))
         self._slot_order = list(range(plan.n))  # members by slot (slot_of_member sorted)
         self._member_off = plan.offsets(self.shape, self.spacing_m).copy()  # per member
+        self._zero_rate = np.zeros_like(self._member_off)  # the rates outside transitions
+        self._zero_rate.setflags(write=False)
         self._transition: _Transition | None = None
         self._mode = Mode.WAIT if member != 0 else Mode.LEAD
         self._t0: float | None = None  # loop time of the first step
@@ -222,16 +272,17 @@ class TroopMember:
         """Per-member offsets (n, 3) [m] and their rates [m/s] at loop time ``t_s``."""
         tr = self._transition
         if tr is None:
-            return self._member_off, np.zeros_like(self._member_off)
+            return self._member_off, self._zero_rate  # read-only: shared from tick to tick
         s, ds, _ = min_jerk(t_s - tr.t0_s, tr.duration_s)
         if s >= 1.0:
             self._member_off = tr.new_m
             self._transition = None
-            return self._member_off, np.zeros_like(self._member_off)
+            return self._member_off, self._zero_rate
         return tr.old_m + s * (tr.new_m - tr.old_m), ds * (tr.new_m - tr.old_m)
 
     def in_transition(self, t_s: float) -> bool:
-        self._offsets_at(t_s)
+        if self._transition is not None:
+            self._offsets_at(t_s)  # ends it when its time is up
         return self._transition is not None
 
     def _begin_shape(self, t_s: float, shape: str, spacing_m: float, generation: int) -> None:
@@ -425,10 +476,15 @@ class TroopMember:
         if self._mode is Mode.LEAD:
             off, rate, _ = self._own_offset(t_s)
             p = self.plan.path.reference.sample(max(self._mission_t, 0.0))
+            if frame in ("mission", "heading"):
+                return _lead_target(p, off, rate, frame == "heading")
             r = rotate_offsets_ned_m(np.vstack([off, rate]), p.yaw_rad, frame)
             return ReferenceSample(p.pos_ned_m + r[0], p.vel_ned_m_s + r[1], p.acc_ned_m_s2,
                                    p.yaw_rad)  # fmt: skip
         if self._mode is Mode.FOLLOW and leader is not None:
+            fast = self._follow_target(t_s, leader, age_s)
+            if fast is not None:
+                return fast
             off, rate, lead_off = self._own_offset(t_s)
             age = age_s
             a = self._known.acc_of(leader.member)
@@ -442,10 +498,62 @@ class TroopMember:
         assert self._hold_ned_m is not None
         return ReferenceSample(self._hold_ned_m, np.zeros(3), np.zeros(3), yaw)
 
+    def _follow_target(self, t_s: float, leader: PeerView, age_s: float) -> ReferenceSample | None:
+        """The FOLLOW branch of :meth:`_target` in floats: the same operations in the same
+        order as the array code below it, so the same bits
+        (tests/formation/test_member_target_equivalence.py). None when anything is
+        unusual (not float arrays of 3, a frame other than mission/heading, a value
+        that is not finite): then the array code runs, with its checks and errors."""
+        frame = self.plan.spec.frame
+        heading = frame == "heading"
+        if not (heading or frame == "mission"):
+            return None
+        lp = _floats3(leader.pos_ned_m)
+        lv = _floats3(leader.vel_ned_m_s)
+        if lp is None or lv is None:
+            return None
+        off, rate, lead_off = self._own_offset(t_s)
+        ox, oy, oz = off.tolist()
+        lx, ly, lz = lead_off.tolist()
+        rx, ry, rz = rate.tolist()
+        px, py, pz = lp
+        vx, vy, vz = lv
+        ax, ay, az = self._known.acc_list(leader.member)
+        age = age_s
+        w = leader.yaw_rate_rad_s
+        # the leader's state over its age (PeerState)
+        px, py, pz = (px + vx * age + 0.5 * ax * age * age, py + vy * age + 0.5 * ay * age * age,
+                      pz + vz * age + 0.5 * az * age * age)  # fmt: skip
+        yaw_l = leader.yaw_rad + w * age
+        vx, vy, vz = vx + ax * age, vy + ay * age, vz + az * age
+        # follower_reference at the offset difference, then the offset rate (NED)
+        dx, dy, dz = ox - lx, oy - ly, oz - lz
+        if heading:
+            if not math.isfinite(yaw_l):
+                return None
+            c, s = math.cos(yaw_l), math.sin(yaw_l)
+            dx, dy = c * dx - s * dy, s * dx + c * dy
+            rx, ry = c * rx - s * ry, s * rx + c * ry
+            dw = 0.0  # PeerState's yaw acceleration
+            fvx, fvy, fvz = vx + w * -dy, vy + w * dx, vz + w * 0.0
+            ax, ay, az = (ax + dw * -dy - w * w * dx, ay + dw * dx - w * w * dy,
+                          az + dw * 0.0 - w * w * 0.0)  # fmt: skip
+        else:
+            fvx, fvy, fvz = vx, vy, vz
+        qx, qy, qz = px + dx, py + dy, pz + dz
+        qvx, qvy, qvz = fvx + rx, fvy + ry, fvz + rz
+        checked = (px + py + pz + vx + vy + vz + yaw_l + w + dx + dy + dz
+                   + fvx + fvy + fvz + qx + qy + qz + qvx + qvy + qvz + ax + ay + az)  # fmt: skip
+        if not math.isfinite(checked):  # (or an overflowing sum of finite values)
+            return None
+        return ReferenceSample.of_floats(
+            (qx, qy, qz), (qvx, qvy, qvz), (ax, ay, az), self.plan.yaw_rad
+        )
+
     def _approach(self, own: OwnState, target: ReferenceSample) -> tuple[ReferenceSample, bool]:
         spec = self.plan.spec
         e = target.pos_ned_m - np.asarray(own.pos_ned_m, dtype=float)
-        d = float(np.linalg.norm(e))
+        d = math.sqrt(e.dot(e))  # np.linalg.norm's dot and square root: the same bits
         big_l = spec.approach_distance_m
         if d <= big_l:
             return target, False
@@ -493,13 +601,23 @@ class TroopMember:
     def _separate(self, own: OwnState, ref: ReferenceSample) -> tuple[ReferenceSample, bool]:
         if not self._known.order:
             return ref, False
-        own_pos = as_vector(own.pos_ned_m, 3, "own_pos_ned_m")
-        own_vel = as_vector(own.vel_ned_m_s, 3, "own_vel")
-        pos, vel = self._known.extrapolated()
-        if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
-            raise ValueError("peer positions and velocities must be finite")
         # the followers give way; the leader only at the limit
         params = self._leader_separation if self._mode is Mode.LEAD else self.plan.separation
+        op, ov = _floats3(own.pos_ned_m), _floats3(own.vel_ned_m_s)
+        if (
+            op is not None
+            and ov is not None
+            and math.isfinite(op[0] + op[1] + op[2] + ov[0] + ov[1] + ov[2])
+            and self._known.all_farther_than(
+                op[0], op[1], op[2], params.activation_distance_m + SEPARATION_SURE_M
+            )
+        ):
+            return ref, False  # no peer within reach: the term below is zero, inactive
+        own_pos = _checked3(own.pos_ned_m, "own_pos_ned_m")
+        own_vel = _checked3(own.vel_ned_m_s, "own_vel")
+        pos, vel = self._known.extrapolated()
+        if not (_all_finite(pos) and _all_finite(vel)):
+            raise ValueError("peer positions and velocities must be finite")
         c = separation_correction_rows(own_pos, pos, params, own_vel, vel)
         if not c.active:
             return ref, False
