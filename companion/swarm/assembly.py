@@ -18,11 +18,12 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Generic, NamedTuple, TypeVar
+from typing import Generic, NamedTuple, TypeVar, cast
 
+from companion.swarm import datagram as dg
 from companion.swarm.codes import FmShape, FmStatus, unpack_shape, unpack_status
-from companion.swarm.sample import MAV_STATE_MAX, MAX_SPACING_M, SwarmSample
-from companion.swarm.wire import GlobalPositionFields, decode_position
+from companion.swarm.sample import MAV_STATE_MAX, MAX_SPACING_M, FloatArray, SwarmSample
+from companion.swarm.wire import GlobalPositionFields, decode_position, position_values
 from uavcore.geo import NedFrame
 
 PARTS_KEPT = 4
@@ -178,3 +179,59 @@ class SampleAssembler:
             received_wall_s=received_wall_s,
             spacing_m=spacing,
         )
+
+    def complete_publish(
+        self, sysid: int, p: dg.PublishDatagram, received_wall_s: float
+    ) -> SwarmSample | None:
+        """The sample of one whole publish (:func:`companion.swarm.datagram.parse_publish`)
+        from ``sysid``, its parts stored as the ``on_*`` methods then :meth:`complete`
+        store them, message by message; None, with nothing stored, if any part or the
+        sample fails a check (the caller then takes that path, which decides)."""
+        v = p.values
+        stamp = v[dg.ATT_STAMP]
+        hb = p.system_status
+        sender = self._senders.get(sysid)
+        try:  # (a HEARTBEAT's system_status out of range fails the sample's health check)
+            status = unpack_status(v[dg.STATUS])
+            shape = unpack_shape(v[dg.SHAPE])
+            pos, vel = position_values(
+                v[dg.GPI_LAT], v[dg.GPI_LON], v[dg.GPI_ALT],
+                v[dg.GPI_VX], v[dg.GPI_VY], v[dg.GPI_VZ], v[dg.GPI_HDG],
+                self.frame,
+            )  # fmt: skip
+            sample = SwarmSample(
+                sysid=sysid,
+                stamp_ms=stamp,
+                pos_ned_m=cast("FloatArray", pos),  # the sample makes its arrays of them
+                vel_ned_m_s=cast("FloatArray", vel),
+                roll_rad=v[dg.ATT_ROLL],
+                pitch_rad=v[dg.ATT_PITCH],
+                yaw_rad=v[dg.ATT_YAW],
+                yaw_rate_rad_s=v[dg.ATT_YAWSPEED],
+                member=status.member,
+                slot=status.slot,
+                phase=status.phase,
+                decision=status.decision,
+                shape_code=shape.shape_code,
+                shape_generation=shape.generation,
+                mission_t_s=v[dg.MISSION_T],
+                health=hb if hb is not None else 0 if sender is None else sender.health,
+                received_wall_s=received_wall_s,
+                spacing_m=v[dg.SPACING],
+            )
+        except (ValueError, ArithmeticError):
+            return None
+        # every check passed (the sample's cover those of the on_* methods): store
+        if sender is None:
+            sender = self._senders[sysid] = _Sender()
+        if hb is not None:
+            sender.health = hb
+        sender.attitude.add(
+            stamp,
+            AttitudePart(sample.roll_rad, sample.pitch_rad, sample.yaw_rad, sample.yaw_rate_rad_s),
+        )
+        sender.mission_t.add(stamp, sample.mission_t_s)
+        sender.spacing.add(stamp, sample.spacing_m)
+        sender.status.add(stamp, status)
+        sender.shape.add(stamp, shape)
+        return sample

@@ -243,23 +243,39 @@ class Decoder:
     def _decode_states(self, data: bytes, now_timestamp: int) -> DecodedFrames | None:
         """The fast path: None (nothing checked yet) unless ``data`` is whole MAVLink 2
         state packets with good CRCs."""
-        split = split_frames(data)
-        if split.garbage_runs or split.rest != len(data) or not split.frames:
+        parsed = state_frames(data)
+        if parsed is None:
             return None
-        parsed = []
-        for f in split.frames:
-            fields = state_fields(f.data, f.msgid, f.incompat_flags)
-            if fields is None:
-                return None
-            parsed.append(Received(f.data, f.msgid, f.sysid, f.compid, fields, None))
         if self.verifier.key is None:  # the verifier would say OFF to every frame
             return DecodedFrames(parsed)
-        out = DecodedFrames()
         check = self.verifier.check
-        for r in parsed:
-            verdict = check(r.frame, r.msgid, r.sysid, r.compid, now_timestamp)
-            if verdict.accepted:
-                out.frames.append(r)
-            else:
-                out.rejected.append(verdict)
-        return out
+        return sort_by_verdict(
+            parsed, [check(r.frame, r.msgid, r.sysid, r.compid, now_timestamp) for r in parsed]
+        )
+
+
+def state_frames(data: bytes) -> list[Received] | None:
+    """The frames of ``data`` if it is whole MAVLink 2 state packets with good CRCs
+    (fields unpacked, signatures not checked), else None."""
+    split = split_frames(data)
+    if split.garbage_runs or split.rest != len(data) or not split.frames:
+        return None
+    parsed = []
+    for f in split.frames:
+        fields = state_fields(f.data, f.msgid, f.incompat_flags)
+        if fields is None:
+            return None
+        parsed.append(Received(f.data, f.msgid, f.sysid, f.compid, fields, None))
+    return parsed
+
+
+def sort_by_verdict(parsed: list[Received], verdicts: list[Verdict]) -> DecodedFrames:
+    """The frames whose signature check (``verdicts``, one per frame) accepted them, and
+    the verdicts of the others."""
+    out = DecodedFrames()
+    for r, verdict in zip(parsed, verdicts, strict=True):
+        if verdict.accepted:
+            out.frames.append(r)
+        else:
+            out.rejected.append(verdict)
+    return out

@@ -38,7 +38,16 @@ from typing import Any
 
 from companion.config import parse_host_port
 from companion.swarm.assembly import IncompleteSampleError, SampleAssembler
-from companion.swarm.framing import Address, Decoder, Encoder, Received
+from companion.swarm.datagram import PublishDatagram, parse_publish
+from companion.swarm.framing import (
+    Address,
+    DecodedFrames,
+    Decoder,
+    Encoder,
+    Received,
+    sort_by_verdict,
+    state_frames,
+)
 from companion.swarm.messages import (  # noqa: F401 (MAV_RESULT_* re-exported for callers)
     MAV_CMD_USER_1,
     MAV_COMP_ID_ONBOARD_COMPUTER,
@@ -167,6 +176,8 @@ class SwarmLink:
         self._peer_list: tuple[Address, ...] = ()
         self._tlog: TlogFile | None = None
         self._last_heartbeat_s: float | None = None
+        self._parse_publish: Callable[[bytes], PublishDatagram | None] = parse_publish
+        """The receive fast path's parser (a test sets one that always says None)."""
 
     # --- lifetime ---------------------------------------------------------------------
 
@@ -326,8 +337,63 @@ class SwarmLink:
         self.poll()
 
     def _on_datagram(self, data: bytes, addr: Address, now: float) -> int:
+        """One datagram: a whole publish of a peer takes :meth:`_on_publish`, the rest
+        (and a publish that does not pass every check there) :meth:`_on_frames`."""
+        p = self._parse_publish(data)
+        if p is None:
+            return self._on_frames(
+                self._decoder.decode_frames(data, addr, self._encoder.timestamp()), addr, now
+            )
+        return self._on_publish(p, data, addr, now)
+
+    def _on_publish(self, p: PublishDatagram, data: bytes, addr: Address, now: float) -> int:
+        """A datagram that is exactly one publish: the sample built in one go, with the
+        same effects as its frames one by one through :meth:`_on_frames` (signature
+        checks, signing time, tlog, counters, stored parts, sample); any frame that those
+        would reject or count otherwise sends the datagram there instead."""
+        frames = p.frames(data)
+        key = self._decoder.verifier.key
+        verdicts = None
+        accepted = True
+        if key is not None:
+            check = self._decoder.verifier.check
+            now_ts = self._encoder.timestamp()
+            sysid, compid = p.sysid, p.compid
+            verdicts = [
+                check(f, msgid, sysid, compid, now_ts)
+                for f, msgid in zip(frames, p.msgids, strict=True)
+            ]
+            accepted = all(v.accepted for v in verdicts)
+        sample = None
+        if (
+            accepted
+            and addr in self._peer_set
+            and p.sysid not in (0, self.sysid)
+            and p.compid == self.compid
+        ):
+            sample = self._assembler.complete_publish(p.sysid, p, now)
+        if sample is None:  # the frames one by one (their signatures are checked above)
+            parsed = state_frames(data)
+            assert parsed is not None  # a publish is whole state packets with good CRCs
+            d = DecodedFrames(parsed) if verdicts is None else sort_by_verdict(parsed, verdicts)
+            return self._on_frames(d, addr, now)
         encoder = self._encoder
-        d = self._decoder.decode_frames(data, addr, encoder.timestamp())
+        if encoder.signing:
+            for f in frames:
+                if is_signed(f):
+                    encoder.advance(signature_timestamp(f))
+        if self._tlog is not None:
+            self._tlog.write_frames(frames)
+        c = self.counters
+        c["rx_messages"] += len(frames)
+        if self._peers.add(sample):
+            self._note(f"swarm link: heard sysid {p.sysid} from {addr[0]}:{addr[1]}")
+        c["rx_samples"] += 1
+        return 1
+
+    def _on_frames(self, d: DecodedFrames, addr: Address, now: float) -> int:
+        """The frames of one datagram, one by one (the general path)."""
+        encoder = self._encoder
         c = self.counters
         c["rx_bad"] += d.bad
         for verdict in d.rejected:

@@ -33,6 +33,7 @@ MAX_SPACING_M = 1000.0
 """Largest formation spacing a command may ask for [m]."""
 
 FloatArray = NDArray[np.float64]
+_SHAPE_CODE_MAX = len(SHAPES) - 1
 
 
 def _vector3(name: str, value: ArrayLike) -> tuple[FloatArray, float, float, float]:
@@ -106,6 +107,83 @@ class SwarmSample:
     spacing_m: float = field(default=0.0)
 
     def __post_init__(self) -> None:
+        if not self._checked_fast():
+            self._check()
+
+    def _checked_fast(self) -> bool:
+        """The checks of :meth:`_check` for the usual types (ints, floats), in its order,
+        without raising; True (arrays stored) if all pass, else False (nothing stored:
+        :meth:`_check` then raises the error, or accepts other types such as numpy
+        integers). Comparisons stand for the finiteness checks: NaN and inf fail them."""
+        sysid, stamp = self.sysid, self.stamp_ms
+        if not (
+            type(sysid) is int
+            and 0 <= sysid <= BYTE_MAX
+            and type(stamp) is int
+            and 0 <= stamp <= MAX_STAMP_MS
+        ):
+            return False
+        pos = np.array(self.pos_ned_m, dtype=float).reshape(-1)
+        if pos.shape != (3,):
+            return False
+        n, e, d = pos.tolist()
+        if not math.hypot(n, e, d) <= MAX_DISTANCE_M:  # NaN, inf: hypot is NaN or inf
+            return False
+        vel = np.array(self.vel_ned_m_s, dtype=float).reshape(-1)
+        if vel.shape != (3,):
+            return False
+        vn, ve, vd = vel.tolist()
+        roll, pitch, yaw, rate = self.roll_rad, self.pitch_rad, self.yaw_rad, self.yaw_rate_rad_s
+        member, slot, phase, decision = self.member, self.slot, self.phase, self.decision
+        code, generation = self.shape_code, self.shape_generation
+        t, health, spacing, wall = (
+            self.mission_t_s,
+            self.health,
+            self.spacing_m,
+            self.received_wall_s,
+        )
+        if not (
+            abs(vn) <= MAX_SPEED_M_S
+            and abs(ve) <= MAX_SPEED_M_S
+            and abs(vd) <= MAX_SPEED_M_S
+            and type(roll) is float
+            and abs(roll) <= MAX_ANGLE_RAD
+            and type(pitch) is float
+            and abs(pitch) <= MAX_ANGLE_RAD
+            and type(yaw) is float
+            and abs(yaw) <= MAX_ANGLE_RAD
+            and type(rate) is float
+            and abs(rate) <= MAX_RATE_RAD_S
+            and type(member) is int
+            and 0 <= member <= BYTE_MAX
+            and type(slot) is int
+            and 0 <= slot <= BYTE_MAX
+            and type(phase) is int
+            and 0 <= phase <= BYTE_MAX
+            and type(decision) is int
+            and 0 <= decision <= DECISION_MAX
+            and type(code) is int
+            and 0 <= code <= _SHAPE_CODE_MAX
+            and type(generation) is int
+            and 0 <= generation <= GENERATION_MAX
+            and type(t) is float
+            and (0.0 <= t < math.inf or t == -1.0)
+            and type(health) is int
+            and 0 <= health <= MAV_STATE_MAX
+            and type(spacing) is float
+            and 0.0 <= spacing <= MAX_SPACING_M
+            and type(wall) is float
+            and -math.inf < wall < math.inf
+        ):
+            return False
+        pos.setflags(write=False)
+        vel.setflags(write=False)
+        object.__setattr__(self, "pos_ned_m", pos)
+        object.__setattr__(self, "vel_ned_m_s", vel)
+        return True
+
+    def _check(self) -> None:
+        """Every check, raising ValueError at the first that fails; stores the arrays."""
         _in_range("sysid", self.sysid, 0, BYTE_MAX)
         _in_range("stamp_ms", self.stamp_ms, 0, MAX_STAMP_MS)
         pos, n, e, d = _vector3("pos_ned_m", self.pos_ned_m)

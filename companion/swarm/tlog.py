@@ -31,6 +31,14 @@ class TlogFile:
         self._f.write(frame)
         self.frames += 1
 
+    def write_frames(self, frames: list[bytes]) -> None:
+        """Log raw frames (one datagram's) in one write, all at the wall clock's time."""
+        if self._f is None or not frames:
+            return
+        stamp = _TS.pack(int(time.time() * 1e6))
+        self._f.write(stamp + stamp.join(frames))
+        self.frames += len(frames)
+
     def close(self) -> None:
         if self._f is not None:
             self._f.close()

@@ -96,12 +96,29 @@ def decode_position(f: GlobalPositionFields, frame: NedFrame) -> tuple[np.ndarra
     Out of range: latitude beyond +-90 deg, longitude beyond +-180 deg, a heading that is
     neither 0..35999 nor 65535. (The sample's own checks bound the distance and speed.)
     """
-    if not -LAT_E7_MAX <= f.lat_e7 <= LAT_E7_MAX:
-        raise ValueError(f"latitude {f.lat_e7 / 1e7} deg out of range")
-    if not -LON_E7_MAX <= f.lon_e7 <= LON_E7_MAX:
-        raise ValueError(f"longitude {f.lon_e7 / 1e7} deg out of range")
-    if not (0 <= f.hdg_cdeg <= 35999 or f.hdg_cdeg == HDG_UNKNOWN):
-        raise ValueError(f"heading {f.hdg_cdeg} cdeg out of range")
-    pos = np.array(frame.ned(f.lat_e7 / 1e7, f.lon_e7 / 1e7, f.alt_mm / 1000.0))
-    vel = np.array([f.vx_cm_s, f.vy_cm_s, f.vz_cm_s], dtype=float) / 100.0
-    return pos, vel
+    pos, vel = position_values(
+        f.lat_e7, f.lon_e7, f.alt_mm, f.vx_cm_s, f.vy_cm_s, f.vz_cm_s, f.hdg_cdeg, frame
+    )
+    return np.array(pos), np.array(vel)
+
+
+def position_values(
+    lat_e7: int,
+    lon_e7: int,
+    alt_mm: int,
+    vx_cm_s: int,
+    vy_cm_s: int,
+    vz_cm_s: int,
+    hdg_cdeg: int,
+    frame: NedFrame,
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """:func:`decode_position` of the integer fields, as plain floats (no arrays):
+    ((north, east, down) [m], (vn, ve, vd) [m/s]); ValueError if out of range."""
+    if not -LAT_E7_MAX <= lat_e7 <= LAT_E7_MAX:
+        raise ValueError(f"latitude {lat_e7 / 1e7} deg out of range")
+    if not -LON_E7_MAX <= lon_e7 <= LON_E7_MAX:
+        raise ValueError(f"longitude {lon_e7 / 1e7} deg out of range")
+    if not (0 <= hdg_cdeg <= 35999 or hdg_cdeg == HDG_UNKNOWN):
+        raise ValueError(f"heading {hdg_cdeg} cdeg out of range")
+    pos = frame.ned(lat_e7 / 1e7, lon_e7 / 1e7, alt_mm / 1000.0)
+    return pos, (vx_cm_s / 100.0, vy_cm_s / 100.0, vz_cm_s / 100.0)

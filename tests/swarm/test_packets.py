@@ -188,13 +188,14 @@ def test_a_publish_takes_the_fast_path_and_pymavlink_reads_it() -> None:
 
 
 def _pair(key: bytes | None) -> tuple[SwarmLink, SwarmLink]:
-    """Two links (sysid 1, peer PEER) that are never opened: the fast one, and one whose
-    decoder always takes the pymavlink path."""
+    """Two links (sysid 1, peer PEER) that are never opened: the fast one (whole publishes
+    in one go, other state datagrams split), and one that always takes the pymavlink path."""
     fast = SwarmLink("127.0.0.1:1", [], 1, FRAME, signing_key=key)
     ref = SwarmLink("127.0.0.1:1", [], 1, FRAME, signing_key=key)
     for link in (fast, ref):
         link._peer_set = frozenset({PEER})
     ref._decoder._decode_states = lambda data, now_timestamp: None  # type: ignore[method-assign]
+    ref._parse_publish = lambda data: None  # nor the whole-publish path
     return fast, ref
 
 
