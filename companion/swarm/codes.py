@@ -90,6 +90,17 @@ def _check(name: str, value: int, hi: int) -> None:
 
 def pack_status(phase: int, slot: int, member: int, decision: int) -> int:
     """``fm_status`` of its fields; ValueError names a field out of range."""
+    if (
+        type(phase) is int
+        and type(slot) is int
+        and type(member) is int
+        and type(decision) is int
+        and 0 <= phase <= BYTE_MAX
+        and 0 <= slot <= BYTE_MAX
+        and 0 <= member <= BYTE_MAX
+        and 0 <= decision <= DECISION_MAX
+    ):  # the usual case: plain ints in range (the checks below would all pass)
+        return phase | slot << 8 | member << 16 | decision << 24
     _check("phase", phase, BYTE_MAX)
     _check("slot", slot, BYTE_MAX)
     _check("member", member, BYTE_MAX)
@@ -105,6 +116,13 @@ def unpack_status(value: int) -> FmStatus:
 
 def pack_shape(shape_code: int, generation: int) -> int:
     """``fm_shape`` of its fields; ValueError names a field out of range."""
+    if (
+        type(shape_code) is int
+        and type(generation) is int
+        and 0 <= shape_code <= BYTE_MAX
+        and 0 <= generation <= GENERATION_MAX
+    ):
+        return shape_code | generation << 8
     _check("shape_code", shape_code, BYTE_MAX)
     _check("generation", generation, GENERATION_MAX)
     return shape_code | generation << 8

@@ -30,7 +30,13 @@ from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.swarm.packets import STATE_SPECS, MessageSpec, build_packet, state_fields
+from companion.swarm.packets import (
+    STATE_SPECS,
+    MessageSpec,
+    build_packet,
+    build_packets,
+    state_fields,
+)
 from uavcore.mavlink_frames import split_frames
 from uavcore.signing import (
     FrameVerifier,
@@ -107,6 +113,17 @@ class Encoder:
             frame = build_packet(spec, payload, mav.seq, mav.srcSystem, mav.srcComponent)
         mav.seq = (mav.seq + 1) % 256
         return frame
+
+    def pack_payloads(self, payloads: list[tuple[MessageSpec, bytes]]) -> list[bytes]:
+        """:meth:`pack_payload` of each (message, full payload), in order: the same frames
+        (unsigned ones built in one loop)."""
+        mav = self.mav
+        if mav.signing.sign_outgoing:
+            return [self.pack_payload(spec, payload) for spec, payload in payloads]
+        seq = mav.seq
+        frames = build_packets(payloads, seq, mav.srcSystem, mav.srcComponent)
+        mav.seq = (seq + len(frames)) % 256
+        return frames
 
 
 @dataclass

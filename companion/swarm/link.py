@@ -254,18 +254,21 @@ class SwarmLink:
         return self._sock
 
     def _send(self, frames: list[bytes], addresses: Sequence[Address]) -> None:
+        """One datagram of ``frames`` to each address (built once), then the tlog."""
         sock = self._require_socket()
         datagram = b"".join(frames)
+        sendto = sock.sendto
+        errors = 0
         for addr in addresses:
             try:
-                sock.sendto(datagram, addr)
+                sendto(datagram, addr)
             except OSError:  # no route, ICMP refused, buffer full: the next publish retries
-                self.counters["tx_errors"] += 1
-                continue
-            self.counters["tx_messages"] += len(frames)
+                errors += 1
+        c = self.counters
+        c["tx_errors"] += errors
+        c["tx_messages"] += len(frames) * (len(addresses) - errors)
         if self._tlog is not None:
-            for f in frames:
-                self._tlog.write(f)
+            self._tlog.write_frames(frames)
 
     def publish(self, s: SwarmSample) -> None:
         """Send our state to every peer (see the wire format); HEARTBEAT at 1 Hz.
@@ -282,8 +285,7 @@ class SwarmLink:
         if self._last_heartbeat_s is None or now - self._last_heartbeat_s >= HEARTBEAT_PERIOD_S:
             self._last_heartbeat_s = now
             payloads.insert(0, (HEARTBEAT, heartbeat_payload(s)))
-        pack = self._encoder.pack_payload
-        self._send([pack(spec, payload) for spec, payload in payloads], self._peer_list)
+        self._send(self._encoder.pack_payloads(payloads), self._peer_list)
 
     def answer(self, cmd: ShapeCommand, result: int, text: str = "") -> None:
         """COMMAND_ACK (MAV_CMD_USER_1, ``result`` a MAV_RESULT) to the command's sender.

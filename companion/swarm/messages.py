@@ -23,7 +23,7 @@ from companion.swarm.packets import (
     MessageSpec,
 )
 from companion.swarm.sample import SwarmSample
-from companion.swarm.wire import encode_position
+from companion.swarm.wire import position_fields
 from uavcore.geo import NedFrame
 
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
@@ -66,7 +66,8 @@ def state_payloads(s: SwarmSample, frame: NedFrame) -> list[tuple[MessageSpec, b
     (GLOBAL_POSITION_INT last); ValueError if the position does not fit the message."""
     stamp = int(s.stamp_ms)
     status = pack_status(s.phase, s.slot, s.member, s.decision)
-    g = encode_position(stamp, s.pos_ned_m, s.vel_ned_m_s, s.yaw_rad, frame)
+    # a sample's arrays are (3,) floats: tolist() gives what float() of each element does
+    g = position_fields(stamp, s.pos_ned_m.tolist(), s.vel_ned_m_s.tolist(), s.yaw_rad, frame)
     nvf = NAMED_VALUE_FLOAT.payload.pack
     nvi = NAMED_VALUE_INT.payload.pack
     return [
@@ -83,20 +84,7 @@ def state_payloads(s: SwarmSample, frame: NedFrame) -> list[tuple[MessageSpec, b
             NAMED_VALUE_INT,
             nvi(stamp, pack_shape(s.shape_code, s.shape_generation), _NAME_FM_SHAPE),
         ),
-        (
-            GLOBAL_POSITION_INT,
-            GLOBAL_POSITION_INT.payload.pack(
-                g.time_boot_ms,
-                g.lat_e7,
-                g.lon_e7,
-                g.alt_mm,
-                g.relative_alt_mm,
-                g.vx_cm_s,
-                g.vy_cm_s,
-                g.vz_cm_s,
-                g.hdg_cdeg,
-            ),
-        ),
+        (GLOBAL_POSITION_INT, GLOBAL_POSITION_INT.payload.pack(*g)),
     ]
 
 

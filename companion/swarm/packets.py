@@ -21,6 +21,7 @@ The CRC is :func:`uavcore.mavlink_frames.x25_crc` (CRC-16/MCRF4XX, in C through
 
 from __future__ import annotations
 
+import binascii
 import hashlib
 import struct
 from typing import Any, NamedTuple
@@ -88,6 +89,13 @@ NAME_FIELD = 2
 """Index of ``name`` in the NAMED_VALUE_* fields."""
 _NAMED_IDS = frozenset({NAMED_VALUE_FLOAT.msgid, NAMED_VALUE_INT.msgid})
 _CRC_EXTRA = {s.msgid: bytes((s.crc_extra,)) for s in STATE_SPECS.values()}
+_REVERSED_BITS = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+"""Each byte with its bits reversed: the X.25 CRC is ``crc_hqx`` of reversed bytes."""
+_HEADER_TAIL = {
+    s.msgid: (s.msgid & 0xFFFF, s.msgid >> 16, bytes((_REVERSED_BITS[s.crc_extra],)))
+    for s in STATE_SPECS.values()
+}
+"""Per message: the header's msgid fields, and CRC_EXTRA bit-reversed."""
 
 
 def build_packet(
@@ -130,6 +138,27 @@ def build_packet(
         return packet
     packet += _SIGNING_TRAILER.pack(link_id, timestamp)[:7]
     return packet + hashlib.sha256(key + packet).digest()[:6]
+
+
+def build_packets(
+    payloads: list[tuple[MessageSpec, bytes]], seq: int, sysid: int, compid: int
+) -> list[bytes]:
+    """Unsigned :func:`build_packet` of each full-length payload, in order, with sequence
+    numbers from ``seq`` (mod 256): the same bytes, with the loop's lookups hoisted and
+    the CRC taken as ``crc_hqx`` of the bit-reversed packet (as ``x25_crc`` does)."""
+    out = []
+    pack_header = _HEADER.pack
+    pack_crc = _CRC.pack
+    rev = _REVERSED_BITS
+    crc_hqx = binascii.crc_hqx
+    for spec, payload in payloads:
+        body = payload.rstrip(b"\x00") or payload[:1]
+        lo, hi, extra = _HEADER_TAIL[spec.msgid]
+        unsigned = pack_header(MAGIC_V2, len(body), 0, 0, seq, sysid, compid, lo, hi) + body
+        c = crc_hqx(extra, crc_hqx(unsigned[1:].translate(rev), 0xFFFF))
+        out.append(unsigned + pack_crc(rev[c & 0xFF] << 8 | rev[c >> 8]))
+        seq = (seq + 1) & 0xFF
+    return out
 
 
 def state_fields(packet: bytes, msgid: int, incompat_flags: int) -> tuple[Any, ...] | None:

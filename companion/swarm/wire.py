@@ -90,6 +90,36 @@ def encode_position(
     )
 
 
+def position_fields(
+    stamp_ms: int,
+    pos_ned_m: tuple[float, float, float] | list[float],
+    vel_ned_m_s: tuple[float, float, float] | list[float],
+    yaw_rad: float,
+    frame: NedFrame,
+) -> tuple[int, int, int, int, int, int, int, int, int]:
+    """:func:`encode_position` of plain floats (a sample's ``pos_ned_m.tolist()`` and
+    ``vel_ned_m_s.tolist()``), as the tuple of the fields in wire order (time_boot_ms
+    first); the same values and the same ValueErrors."""
+    n, e, d = pos_ned_m
+    lat, lon, alt = frame.geodetic(n, e, d)
+    alt_mm = round(alt * 1000.0)
+    rel_mm = round(-d * 1000.0)
+    if abs(alt_mm) > INT32_MAX or abs(rel_mm) > INT32_MAX:
+        raise ValueError(f"altitude {alt:.1f} m does not fit GLOBAL_POSITION_INT")
+    vn, ve, vd = vel_ned_m_s
+    vx = round(vn * 100.0)
+    if not -INT16_MAX <= vx <= INT16_MAX:
+        _int16("vx", vn * 100.0)  # raises
+    vy = round(ve * 100.0)
+    if not -INT16_MAX <= vy <= INT16_MAX:
+        _int16("vy", ve * 100.0)
+    vz = round(vd * 100.0)
+    if not -INT16_MAX <= vz <= INT16_MAX:
+        _int16("vz", vd * 100.0)
+    hdg = round(math.degrees(yaw_rad) % 360.0 * 100.0) % 36000  # heading_cdeg
+    return (stamp_ms, round(lat * 1e7), round(lon * 1e7), alt_mm, rel_mm, vx, vy, vz, hdg)
+
+
 def decode_position(f: GlobalPositionFields, frame: NedFrame) -> tuple[np.ndarray, np.ndarray]:
     """(pos_ned_m, vel_ned_m_s) of GLOBAL_POSITION_INT fields; ValueError if out of range.
 
