@@ -8,8 +8,10 @@ For a troop of N members (N = 3, 12, 50) on loopback, with the link's own socket
   N - 1 other SwarmLinks (sysids 2..N), each bound to its peer address, publish rounds
   of samples to it (one datagram per sample, stamps 100 ms apart, every field varying).
   Timed: only the receiver's :meth:`SwarmLink.poll` draining a batch of datagrams
-  (``recvfrom``, split, CRC, signature, unpacking, assembly, history), so the figure is
-  CPU microseconds per complete sample stored. The senders' CPU is outside the window.
+  (``recvfrom``, the whole-publish decode of :mod:`companion.swarm.datagram`: layout,
+  CRCs, signatures, one unpack, assembly, history), so the figure is CPU microseconds
+  per complete sample stored; *with tlog* also writes the receiver's swarm.tlog, as in
+  flight. The senders' CPU is outside the window.
 - *publish*: one SwarmLink with N - 1 peer addresses (sink sockets that are never
   read: the kernel drops what overflows, ``sendto`` still succeeds) publishing samples;
   CPU microseconds per :meth:`SwarmLink.publish` (one datagram to each of the N - 1
@@ -27,6 +29,7 @@ import math
 import socket
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -92,10 +95,14 @@ def _addr(port: int) -> str:
     return f"127.0.0.1:{port}"
 
 
-def bench_receive(n: int, key: bytes | None) -> float:
-    """CPU us per complete sample received by one member of a troop of ``n``."""
+def bench_receive(n: int, key: bytes | None, tlog_dir: Path | None = None) -> float:
+    """CPU us per complete sample received by one member of a troop of ``n`` (writing
+    its swarm.tlog in ``tlog_dir`` when given, as a companion does in flight)."""
     ports = _free_ports(n)
-    rx = SwarmLink(_addr(ports[0]), [_addr(p) for p in ports[1:]], 1, FRAME, signing_key=key)
+    tlog = None if tlog_dir is None else tlog_dir / "swarm.tlog"
+    rx = SwarmLink(
+        _addr(ports[0]), [_addr(p) for p in ports[1:]], 1, FRAME, signing_key=key, tlog_path=tlog
+    )
     senders = [
         SwarmLink(_addr(p), [_addr(ports[0])], i + 2, FRAME, signing_key=key)
         for i, p in enumerate(ports[1:])
@@ -172,19 +179,23 @@ def main() -> None:
     )
     print()
     print(
-        "     N  signing  us/sample rx  us/publish (N-1 peers)  "
+        "     N  signing  us/sample rx  (with tlog)  us/publish (N-1 peers)  "
         "per s at 10 Hz (% of a core)  samples rx/s"
     )
-    print("-" * 96)
-    for n in SIZES:
-        for key in (None, bytes(range(32))):
-            rx = statistics.median(bench_receive(n, key) for _ in range(args.repeats))
-            tx = statistics.median(bench_publish(n, key) for _ in range(args.repeats))
-            per_s = ((n - 1) * PUBLISH_HZ * rx + PUBLISH_HZ * tx) / 1e6
-            print(
-                f"{n:6d}  {'on' if key else 'off':>7}  {rx:12.1f}  {tx:22.1f}  "
-                f"{100.0 * per_s:28.2f}  {(n - 1) * PUBLISH_HZ:12,.0f}"
-            )
+    print("-" * 109)
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in SIZES:
+            for key in (None, bytes(range(32))):
+                rx = statistics.median(bench_receive(n, key) for _ in range(args.repeats))
+                rx_tlog = statistics.median(
+                    bench_receive(n, key, Path(tmp)) for _ in range(args.repeats)
+                )
+                tx = statistics.median(bench_publish(n, key) for _ in range(args.repeats))
+                per_s = ((n - 1) * PUBLISH_HZ * rx + PUBLISH_HZ * tx) / 1e6
+                print(
+                    f"{n:6d}  {'on' if key else 'off':>7}  {rx:12.1f}  {rx_tlog:11.1f}  "
+                    f"{tx:22.1f}  {100.0 * per_s:28.2f}  {(n - 1) * PUBLISH_HZ:12,.0f}"
+                )
     print()
     print(f"(whole run {time.monotonic() - t_start:.0f} s)")
 

@@ -226,12 +226,10 @@ class SampleAssembler:
             sender = self._senders[sysid] = _Sender()
         if hb is not None:
             sender.health = hb
-        sender.attitude.add(
-            stamp,
-            AttitudePart(sample.roll_rad, sample.pitch_rad, sample.yaw_rad, sample.yaw_rate_rad_s),
-        )
-        sender.mission_t.add(stamp, sample.mission_t_s)
-        sender.spacing.add(stamp, sample.spacing_m)
-        sender.status.add(stamp, status)
-        sender.shape.add(stamp, shape)
+        att = AttitudePart(sample.roll_rad, sample.pitch_rad, sample.yaw_rad, sample.yaw_rate_rad_s)
+        sender.attitude._items.append((stamp, att))  # _Parts.add, without the calls
+        sender.mission_t._items.append((stamp, sample.mission_t_s))
+        sender.spacing._items.append((stamp, sample.spacing_m))
+        sender.status._items.append((stamp, status))
+        sender.shape._items.append((stamp, shape))
         return sample

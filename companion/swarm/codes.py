@@ -27,6 +27,8 @@ from typing import NamedTuple
 BYTE_MAX = 255
 DECISION_MAX = 127
 GENERATION_MAX = 65535
+_STATUS_MAX = (DECISION_MAX << 24) | 0xFFFFFF
+_SHAPE_MAX = (GENERATION_MAX << 8) | 0xFF
 
 
 class PhaseCode(enum.IntEnum):
@@ -110,6 +112,8 @@ def pack_status(phase: int, slot: int, member: int, decision: int) -> int:
 
 def unpack_status(value: int) -> FmStatus:
     """The fields of an ``fm_status`` value; ValueError if it is not 0..2**31-1."""
+    if type(value) is int and 0 <= value <= _STATUS_MAX:  # the usual case (no checks fail)
+        return FmStatus(value & 0xFF, (value >> 8) & 0xFF, (value >> 16) & 0xFF, value >> 24)
     _check("fm_status", value, (DECISION_MAX << 24) | 0xFFFFFF)
     return FmStatus(value & 0xFF, (value >> 8) & 0xFF, (value >> 16) & 0xFF, value >> 24)
 
@@ -130,5 +134,7 @@ def pack_shape(shape_code: int, generation: int) -> int:
 
 def unpack_shape(value: int) -> FmShape:
     """The fields of an ``fm_shape`` value; ValueError if it is not 0..2**24-1."""
+    if type(value) is int and 0 <= value <= _SHAPE_MAX:
+        return FmShape(value & 0xFF, value >> 8)
     _check("fm_shape", value, (GENERATION_MAX << 8) | 0xFF)
     return FmShape(value & 0xFF, value >> 8)

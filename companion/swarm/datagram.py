@@ -42,7 +42,8 @@ from uavcore.mavlink_frames import (
 _REVERSED_BITS = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 """Each byte with its bits in reverse order: MAVLink's X.25 CRC is ``crc_hqx`` of the
 bit-reversed bytes (see :func:`uavcore.mavlink_frames.x25_crc`)."""
-_OVERHEAD = HEADER_LEN_V2 + CRC_LEN
+_HEADER = struct.Struct("<7BHB")
+"""magic, len, incompat flags, compat flags, seq, sysid, compid, msgid (low 16, high 8)."""
 _ZEROS = bytes(64)
 
 _STATE_SPECS: tuple[MessageSpec, ...] = (
@@ -142,20 +143,19 @@ def parse_publish(data: bytes) -> PublishDatagram | None:
     bodies = []
     system_status = None
     i = 0
+    header = _HEADER.unpack_from
     for msgid, size, extra in _STATES if data[7] else _WITH_HEARTBEAT:
         if i + HEADER_LEN_V2 > n:
             return None
-        length = data[i + 1]
-        flags = data[i + 2]
+        magic, length, flags, _, _, sys_k, comp_k, id_lo, id_hi = header(data, i)
         if (
-            data[i] != MAGIC_V2
-            or data[i + 7] != msgid
-            or data[i + 8]
-            or data[i + 9]
+            magic != MAGIC_V2
+            or id_lo != msgid
+            or id_hi
             or length > size
             or flags & ~IFLAG_SIGNED
-            or data[i + 5] != sysid
-            or data[i + 6] != compid
+            or sys_k != sysid
+            or comp_k != compid
         ):
             return None
         end = i + HEADER_LEN_V2 + length  # the CRC's offset

@@ -18,7 +18,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from companion.swarm.codes import pack_shape, pack_status
+from companion.swarm.codes import (
+    FmShape,
+    FmStatus,
+    pack_shape,
+    pack_status,
+    unpack_shape,
+    unpack_status,
+)
 from companion.swarm.framing import Encoder
 from companion.swarm.link import SwarmLink
 from companion.swarm.messages import (
@@ -95,6 +102,16 @@ def old_state_payloads(s: SwarmSample, frame: Any) -> list[tuple[MessageSpec, by
     ]  # fmt: skip
 
 
+def old_unpack_status(value: int) -> FmStatus:
+    _old_check("fm_status", value, (127 << 24) | 0xFFFFFF)
+    return FmStatus(value & 0xFF, (value >> 8) & 0xFF, (value >> 16) & 0xFF, value >> 24)
+
+
+def old_unpack_shape(value: int) -> FmShape:
+    _old_check("fm_shape", value, (65535 << 8) | 0xFF)
+    return FmShape(value & 0xFF, value >> 8)
+
+
 def _outcome(f: Any, *args: Any) -> Any:
     try:
         return ("ok", f(*args))
@@ -110,7 +127,7 @@ ODD_CODES = (-1, 0, 1, 127, 128, 255, 256, 65535, 65536, True, False, np.int64(3
              np.uint8(9), _Code.SEVEN, 2.0, None)  # fmt: skip
 
 
-def test_pack_status_and_shape_are_the_old_ones() -> None:
+def test_status_and_shape_codes_are_the_old_ones() -> None:
     rng = random.Random(31)
     for _ in range(20000):
         args = [rng.choice((rng.randrange(256), rng.choice(ODD_CODES))) for _ in range(4)]
@@ -118,6 +135,17 @@ def test_pack_status_and_shape_are_the_old_ones() -> None:
         assert _outcome(pack_shape, *args[:2]) == _outcome(old_pack_shape, *args[:2])
         g = rng.choice((rng.randrange(65536), rng.choice(ODD_CODES)))
         assert _outcome(pack_shape, args[0], g) == _outcome(old_pack_shape, args[0], g)
+        v = rng.choice((
+            rng.randint(-(2**31), 2**31 - 1),
+            rng.randrange(2**24),
+            rng.choice((0, 2**24 - 1, 2**24, 2**31 - 1, 2**31, -1, 0x7F000000)),
+            rng.choice(ODD_CODES),
+        ))  # fmt: skip
+        for new, old in ((unpack_status, old_unpack_status), (unpack_shape, old_unpack_shape)):
+            got, want = _outcome(new, v), _outcome(old, v)
+            assert got == want
+            if got[0] == "ok":
+                assert all(type(a) is type(b) for a, b in zip(got[1], want[1], strict=True))
 
 
 def _encoded(stamp: int, pos: list[float], vel: list[float], yaw: float) -> tuple[Any, ...]:

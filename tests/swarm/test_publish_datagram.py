@@ -396,13 +396,13 @@ def test_hostile_headers_are_treated_alike(pair: Pair) -> None:
     rng = random.Random(14)
     enc = _encoder(3, key)
     stamp = 1000
-    for k in range(600):
+    for k in range(800):
         stamp += 100
         payloads = _payloads(make_sample(3, stamp, yaw_rate_rad_s=0.0), k % 4 == 0)
         frames = [enc.pack_payload(spec, p) for spec, p in payloads]
         i = rng.randrange(len(frames))
         spec, payload = payloads[i]
-        what = rng.randrange(9)
+        what = rng.randrange(10)
         if what == 0:  # a longer payload than the message's
             frames[i] = _raw_packet(spec, payload + bytes(rng.randint(1, 5)) + b"\x01", 3, 191)
         elif what == 1:  # a full payload, not cut
@@ -413,11 +413,12 @@ def test_hostile_headers_are_treated_alike(pair: Pair) -> None:
             frames[i] = _raw_packet(spec, payload.rstrip(b"\0"), 3, 191, 0,
                                     spec.msgid + rng.choice((256, 65536)))  # fmt: skip
         elif what == 4:  # another sender in the middle
-            frames[i] = _encoder(rng.choice((4, 0)), key, rng.choice((191, 1))).pack_payload(
-                spec, payload
-            )
+            sid, cid = rng.choice(((4, 191), (0, 191), (3, 190), (4, 1)))
+            frames[i] = _encoder(sid, key, cid).pack_payload(spec, payload)
         elif what == 5:  # an empty payload
             frames[i] = _raw_packet(spec, b"", 3, 191)
+        elif what == 9:  # another magic byte (the CRC does not cover it)
+            frames[i] = bytes((rng.choice((0xFE, 0x00, 0xFC)),)) + frames[i][1:]
         data = b"".join(frames)
         if what == 6:  # raw damage
             b = bytearray(data)
