@@ -34,8 +34,9 @@ other commands to us UNSUPPORTED; good ones are queued for the caller, who answe
 ``companion formation`` (:mod:`companion.formation_command`) sends it.
 
 Modules (import from them; this package imports nothing, so the pure ones stay free of
-pymavlink): ``codes``, ``sample``, ``wire``, ``assembly``, ``peers`` and ``packets``
-(the state messages as raw MAVLink 2 packets) are pure; ``messages`` (the builders of
+pymavlink): ``codes``, ``sample``, ``wire``, ``assembly``, ``peers``, ``packets``
+(the state messages as raw MAVLink 2 packets) and ``datagram`` (a whole publish
+datagram decoded in one go, the receive fast path) are pure; ``messages`` (the builders of
 a publish, a reply, a command), ``framing`` (packing, parsing, signatures), ``tlog``
 and ``link`` (the socket, :class:`companion.swarm.link.SwarmLink`) do I/O.
 """

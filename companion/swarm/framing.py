@@ -12,7 +12,10 @@ datagram on its own: a frame cut at the end of a datagram is counted, not carrie
 and, with a key, verifies every frame with :class:`uavcore.signing.FrameVerifier`; no
 unsigned message is allowed. Nothing it is given can raise out of it.
 
-:meth:`Decoder.decode_frames` is the link's receive path. A datagram made only of whole
+:meth:`Decoder.decode_frames` is the link's general receive path (a datagram that is
+exactly one publish goes through :mod:`companion.swarm.datagram` first, and comes here
+when any of its checks fails, already split by :func:`state_frames` and signature-checked
+with the same verifier). A datagram made only of whole
 MAVLink 2 packets of the state messages (:data:`companion.swarm.packets.STATE_SPECS`)
 with good CRCs, which is every publish, takes the fast path: split by the headers
 (:func:`uavcore.mavlink_frames.split_frames`), CRC-checked, verified with the same

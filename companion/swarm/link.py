@@ -316,9 +316,11 @@ class SwarmLink:
             return 0
         now = time.monotonic() if now_wall_s is None else now_wall_s
         n = 0
+        recvfrom = sock.recvfrom
+        on_datagram = self._on_datagram
         for _ in range(MAX_DATAGRAMS_PER_POLL):
             try:
-                data, addr = sock.recvfrom(65535)
+                data, addr = recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 break
             except ConnectionRefusedError:
@@ -326,7 +328,7 @@ class SwarmLink:
             except OSError:
                 self.counters["rx_errors"] += 1
                 break
-            n += self._on_datagram(data, (str(addr[0]), int(addr[1])), now)
+            n += on_datagram(data, addr, now)  # an AF_INET address is (str, int) already
         return n
 
     def wait(self, timeout_s: float) -> None:
