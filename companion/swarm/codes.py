@@ -27,6 +27,8 @@ from typing import NamedTuple
 BYTE_MAX = 255
 DECISION_MAX = 127
 GENERATION_MAX = 65535
+_STATUS_MAX = (DECISION_MAX << 24) | 0xFFFFFF
+_SHAPE_MAX = (GENERATION_MAX << 8) | 0xFF
 
 
 class PhaseCode(enum.IntEnum):
@@ -90,6 +92,17 @@ def _check(name: str, value: int, hi: int) -> None:
 
 def pack_status(phase: int, slot: int, member: int, decision: int) -> int:
     """``fm_status`` of its fields; ValueError names a field out of range."""
+    if (
+        type(phase) is int
+        and type(slot) is int
+        and type(member) is int
+        and type(decision) is int
+        and 0 <= phase <= BYTE_MAX
+        and 0 <= slot <= BYTE_MAX
+        and 0 <= member <= BYTE_MAX
+        and 0 <= decision <= DECISION_MAX
+    ):  # the usual case: plain ints in range (the checks below would all pass)
+        return phase | slot << 8 | member << 16 | decision << 24
     _check("phase", phase, BYTE_MAX)
     _check("slot", slot, BYTE_MAX)
     _check("member", member, BYTE_MAX)
@@ -99,12 +112,21 @@ def pack_status(phase: int, slot: int, member: int, decision: int) -> int:
 
 def unpack_status(value: int) -> FmStatus:
     """The fields of an ``fm_status`` value; ValueError if it is not 0..2**31-1."""
+    if type(value) is int and 0 <= value <= _STATUS_MAX:  # the usual case (no checks fail)
+        return FmStatus(value & 0xFF, (value >> 8) & 0xFF, (value >> 16) & 0xFF, value >> 24)
     _check("fm_status", value, (DECISION_MAX << 24) | 0xFFFFFF)
     return FmStatus(value & 0xFF, (value >> 8) & 0xFF, (value >> 16) & 0xFF, value >> 24)
 
 
 def pack_shape(shape_code: int, generation: int) -> int:
     """``fm_shape`` of its fields; ValueError names a field out of range."""
+    if (
+        type(shape_code) is int
+        and type(generation) is int
+        and 0 <= shape_code <= BYTE_MAX
+        and 0 <= generation <= GENERATION_MAX
+    ):
+        return shape_code | generation << 8
     _check("shape_code", shape_code, BYTE_MAX)
     _check("generation", generation, GENERATION_MAX)
     return shape_code | generation << 8
@@ -112,5 +134,7 @@ def pack_shape(shape_code: int, generation: int) -> int:
 
 def unpack_shape(value: int) -> FmShape:
     """The fields of an ``fm_shape`` value; ValueError if it is not 0..2**24-1."""
+    if type(value) is int and 0 <= value <= _SHAPE_MAX:
+        return FmShape(value & 0xFF, value >> 8)
     _check("fm_shape", value, (GENERATION_MAX << 8) | 0xFF)
     return FmShape(value & 0xFF, value >> 8)

@@ -12,7 +12,10 @@ datagram on its own: a frame cut at the end of a datagram is counted, not carrie
 and, with a key, verifies every frame with :class:`uavcore.signing.FrameVerifier`; no
 unsigned message is allowed. Nothing it is given can raise out of it.
 
-:meth:`Decoder.decode_frames` is the link's receive path. A datagram made only of whole
+:meth:`Decoder.decode_frames` is the link's general receive path (a datagram that is
+exactly one publish goes through :mod:`companion.swarm.datagram` first, and comes here
+when any of its checks fails, already split by :func:`state_frames` and signature-checked
+with the same verifier). A datagram made only of whole
 MAVLink 2 packets of the state messages (:data:`companion.swarm.packets.STATE_SPECS`)
 with good CRCs, which is every publish, takes the fast path: split by the headers
 (:func:`uavcore.mavlink_frames.split_frames`), CRC-checked, verified with the same
@@ -30,7 +33,13 @@ from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.swarm.packets import STATE_SPECS, MessageSpec, build_packet, state_fields
+from companion.swarm.packets import (
+    STATE_SPECS,
+    MessageSpec,
+    build_packet,
+    build_packets,
+    state_fields,
+)
 from uavcore.mavlink_frames import split_frames
 from uavcore.signing import (
     FrameVerifier,
@@ -107,6 +116,17 @@ class Encoder:
             frame = build_packet(spec, payload, mav.seq, mav.srcSystem, mav.srcComponent)
         mav.seq = (mav.seq + 1) % 256
         return frame
+
+    def pack_payloads(self, payloads: list[tuple[MessageSpec, bytes]]) -> list[bytes]:
+        """:meth:`pack_payload` of each (message, full payload), in order: the same frames
+        (unsigned ones built in one loop)."""
+        mav = self.mav
+        if mav.signing.sign_outgoing:
+            return [self.pack_payload(spec, payload) for spec, payload in payloads]
+        seq = mav.seq
+        frames = build_packets(payloads, seq, mav.srcSystem, mav.srcComponent)
+        mav.seq = (seq + len(frames)) % 256
+        return frames
 
 
 @dataclass
@@ -243,23 +263,39 @@ class Decoder:
     def _decode_states(self, data: bytes, now_timestamp: int) -> DecodedFrames | None:
         """The fast path: None (nothing checked yet) unless ``data`` is whole MAVLink 2
         state packets with good CRCs."""
-        split = split_frames(data)
-        if split.garbage_runs or split.rest != len(data) or not split.frames:
+        parsed = state_frames(data)
+        if parsed is None:
             return None
-        parsed = []
-        for f in split.frames:
-            fields = state_fields(f.data, f.msgid, f.incompat_flags)
-            if fields is None:
-                return None
-            parsed.append(Received(f.data, f.msgid, f.sysid, f.compid, fields, None))
         if self.verifier.key is None:  # the verifier would say OFF to every frame
             return DecodedFrames(parsed)
-        out = DecodedFrames()
         check = self.verifier.check
-        for r in parsed:
-            verdict = check(r.frame, r.msgid, r.sysid, r.compid, now_timestamp)
-            if verdict.accepted:
-                out.frames.append(r)
-            else:
-                out.rejected.append(verdict)
-        return out
+        return sort_by_verdict(
+            parsed, [check(r.frame, r.msgid, r.sysid, r.compid, now_timestamp) for r in parsed]
+        )
+
+
+def state_frames(data: bytes) -> list[Received] | None:
+    """The frames of ``data`` if it is whole MAVLink 2 state packets with good CRCs
+    (fields unpacked, signatures not checked), else None."""
+    split = split_frames(data)
+    if split.garbage_runs or split.rest != len(data) or not split.frames:
+        return None
+    parsed = []
+    for f in split.frames:
+        fields = state_fields(f.data, f.msgid, f.incompat_flags)
+        if fields is None:
+            return None
+        parsed.append(Received(f.data, f.msgid, f.sysid, f.compid, fields, None))
+    return parsed
+
+
+def sort_by_verdict(parsed: list[Received], verdicts: list[Verdict]) -> DecodedFrames:
+    """The frames whose signature check (``verdicts``, one per frame) accepted them, and
+    the verdicts of the others."""
+    out = DecodedFrames()
+    for r, verdict in zip(parsed, verdicts, strict=True):
+        if verdict.accepted:
+            out.frames.append(r)
+        else:
+            out.rejected.append(verdict)
+    return out

@@ -38,7 +38,16 @@ from typing import Any
 
 from companion.config import parse_host_port
 from companion.swarm.assembly import IncompleteSampleError, SampleAssembler
-from companion.swarm.framing import Address, Decoder, Encoder, Received
+from companion.swarm.datagram import PublishDatagram, parse_publish
+from companion.swarm.framing import (
+    Address,
+    DecodedFrames,
+    Decoder,
+    Encoder,
+    Received,
+    sort_by_verdict,
+    state_frames,
+)
 from companion.swarm.messages import (  # noqa: F401 (MAV_RESULT_* re-exported for callers)
     MAV_CMD_USER_1,
     MAV_COMP_ID_ONBOARD_COMPUTER,
@@ -167,6 +176,8 @@ class SwarmLink:
         self._peer_list: tuple[Address, ...] = ()
         self._tlog: TlogFile | None = None
         self._last_heartbeat_s: float | None = None
+        self._parse_publish: Callable[[bytes], PublishDatagram | None] = parse_publish
+        """The receive fast path's parser (a test sets one that always says None)."""
 
     # --- lifetime ---------------------------------------------------------------------
 
@@ -243,18 +254,21 @@ class SwarmLink:
         return self._sock
 
     def _send(self, frames: list[bytes], addresses: Sequence[Address]) -> None:
+        """One datagram of ``frames`` to each address (built once), then the tlog."""
         sock = self._require_socket()
         datagram = b"".join(frames)
+        sendto = sock.sendto
+        errors = 0
         for addr in addresses:
             try:
-                sock.sendto(datagram, addr)
+                sendto(datagram, addr)
             except OSError:  # no route, ICMP refused, buffer full: the next publish retries
-                self.counters["tx_errors"] += 1
-                continue
-            self.counters["tx_messages"] += len(frames)
+                errors += 1
+        c = self.counters
+        c["tx_errors"] += errors
+        c["tx_messages"] += len(frames) * (len(addresses) - errors)
         if self._tlog is not None:
-            for f in frames:
-                self._tlog.write(f)
+            self._tlog.write_frames(frames)
 
     def publish(self, s: SwarmSample) -> None:
         """Send our state to every peer (see the wire format); HEARTBEAT at 1 Hz.
@@ -271,8 +285,7 @@ class SwarmLink:
         if self._last_heartbeat_s is None or now - self._last_heartbeat_s >= HEARTBEAT_PERIOD_S:
             self._last_heartbeat_s = now
             payloads.insert(0, (HEARTBEAT, heartbeat_payload(s)))
-        pack = self._encoder.pack_payload
-        self._send([pack(spec, payload) for spec, payload in payloads], self._peer_list)
+        self._send(self._encoder.pack_payloads(payloads), self._peer_list)
 
     def answer(self, cmd: ShapeCommand, result: int, text: str = "") -> None:
         """COMMAND_ACK (MAV_CMD_USER_1, ``result`` a MAV_RESULT) to the command's sender.
@@ -303,9 +316,11 @@ class SwarmLink:
             return 0
         now = time.monotonic() if now_wall_s is None else now_wall_s
         n = 0
+        recvfrom = sock.recvfrom
+        on_datagram = self._on_datagram
         for _ in range(MAX_DATAGRAMS_PER_POLL):
             try:
-                data, addr = sock.recvfrom(65535)
+                data, addr = recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 break
             except ConnectionRefusedError:
@@ -313,7 +328,7 @@ class SwarmLink:
             except OSError:
                 self.counters["rx_errors"] += 1
                 break
-            n += self._on_datagram(data, (str(addr[0]), int(addr[1])), now)
+            n += on_datagram(data, addr, now)  # an AF_INET address is (str, int) already
         return n
 
     def wait(self, timeout_s: float) -> None:
@@ -326,8 +341,63 @@ class SwarmLink:
         self.poll()
 
     def _on_datagram(self, data: bytes, addr: Address, now: float) -> int:
+        """One datagram: a whole publish of a peer takes :meth:`_on_publish`, the rest
+        (and a publish that does not pass every check there) :meth:`_on_frames`."""
+        p = self._parse_publish(data)
+        if p is None:
+            return self._on_frames(
+                self._decoder.decode_frames(data, addr, self._encoder.timestamp()), addr, now
+            )
+        return self._on_publish(p, data, addr, now)
+
+    def _on_publish(self, p: PublishDatagram, data: bytes, addr: Address, now: float) -> int:
+        """A datagram that is exactly one publish: the sample built in one go, with the
+        same effects as its frames one by one through :meth:`_on_frames` (signature
+        checks, signing time, tlog, counters, stored parts, sample); any frame that those
+        would reject or count otherwise sends the datagram there instead."""
+        frames = p.frames(data)
+        key = self._decoder.verifier.key
+        verdicts = None
+        accepted = True
+        if key is not None:
+            check = self._decoder.verifier.check
+            now_ts = self._encoder.timestamp()
+            sysid, compid = p.sysid, p.compid
+            verdicts = [
+                check(f, msgid, sysid, compid, now_ts)
+                for f, msgid in zip(frames, p.msgids, strict=True)
+            ]
+            accepted = all(v.accepted for v in verdicts)
+        sample = None
+        if (
+            accepted
+            and addr in self._peer_set
+            and p.sysid not in (0, self.sysid)
+            and p.compid == self.compid
+        ):
+            sample = self._assembler.complete_publish(p.sysid, p, now)
+        if sample is None:  # the frames one by one (their signatures are checked above)
+            parsed = state_frames(data)
+            assert parsed is not None  # a publish is whole state packets with good CRCs
+            d = DecodedFrames(parsed) if verdicts is None else sort_by_verdict(parsed, verdicts)
+            return self._on_frames(d, addr, now)
         encoder = self._encoder
-        d = self._decoder.decode_frames(data, addr, encoder.timestamp())
+        if encoder.signing:
+            for f in frames:
+                if is_signed(f):
+                    encoder.advance(signature_timestamp(f))
+        if self._tlog is not None:
+            self._tlog.write_frames(frames)
+        c = self.counters
+        c["rx_messages"] += len(frames)
+        if self._peers.add(sample):
+            self._note(f"swarm link: heard sysid {p.sysid} from {addr[0]}:{addr[1]}")
+        c["rx_samples"] += 1
+        return 1
+
+    def _on_frames(self, d: DecodedFrames, addr: Address, now: float) -> int:
+        """The frames of one datagram, one by one (the general path)."""
+        encoder = self._encoder
         c = self.counters
         c["rx_bad"] += d.bad
         for verdict in d.rejected:
