@@ -11,7 +11,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from uavcore.mavlink_frames import IFLAG_SIGNED, Frame, split_frames, x25_crc
+from uavcore.mavlink_frames import (
+    IFLAG_SIGNED,
+    Frame,
+    frame_of,
+    split_frames,
+    unsigned_crc_ok,
+    v2_packets,
+    x25_crc,
+)
 
 KEY = bytes(range(32))
 
@@ -184,3 +192,67 @@ def test_x25_crc_is_pymavlinks() -> None:
     for n in [0, 1, 2, 255, *(rng.randrange(300) for _ in range(300))]:
         data = rng.randbytes(n)
         assert x25_crc(data) == mav2.x25crc(data).crc
+
+
+# --- the fast first look at a datagram, one packet's header, the unsigned CRC check ------
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(st.one_of(_good, _good, _noise, _corrupt), max_size=8), st.integers(0, 30))
+def test_v2_packets_is_split_frames_of_clean_buffers(parts: list[bytes], cut: int) -> None:
+    """v2_packets gives split_frames' packets when the buffer is nothing but complete
+    MAVLink 2 packets, and None for everything else (also with a tail cut off)."""
+    for data in (b"".join(parts), b"".join(parts)[: max(0, len(b"".join(parts)) - cut)]):
+        split = split_frames(data)
+        clean = (
+            bool(split.frames)
+            and split.garbage_bytes == 0
+            and split.rest == len(data)
+            and all(f.version == 2 for f in split.frames)
+        )
+        got = v2_packets(data)
+        if clean:
+            assert got == [f.data for f in split.frames]
+        else:
+            assert got is None
+
+
+def test_v2_packets_of_plain_and_signed_packets() -> None:
+    m, signer = _mav(), _mav(signed=True)
+    packets = [_attitude(m), _attitude(signer), _gpi(m), _heartbeat(m)]
+    assert v2_packets(b"".join(packets)) == packets
+    assert v2_packets(b"") is None
+    assert v2_packets(_heartbeat(m, v1=True)) is None
+    assert v2_packets(b"".join(packets) + b"\xfd\x05") is None  # a short tail
+    assert v2_packets(b"".join(packets)[:-1]) is None
+
+
+def test_frame_of_is_split_frames_frame() -> None:
+    rng = random.Random(3)
+    for _ in range(200):
+        m = _mav(sysid=rng.randrange(256), compid=rng.randrange(256), signed=rng.random() < 0.3)
+        m.seq = rng.randrange(256)
+        packet = rng.choice([_attitude, _gpi, _heartbeat])(m)
+        assert frame_of(packet) == split_frames(packet).frames[0]
+        v1 = _heartbeat(m, v1=True)
+        assert frame_of(v1) == split_frames(v1).frames[0]
+    made_up = bytes([0xFD, 1, 0, 0, 7, 1, 1, 0x56, 0x34, 0x12, 0, 0, 0])  # msgid 0x123456
+    assert frame_of(made_up) == split_frames(made_up).frames[0] == (0x123456, 1, 1, 0, 7, made_up)
+
+
+def test_unsigned_crc_ok_matches_x25_crc_on_random_packets() -> None:
+    rng = random.Random(4)
+    for _ in range(3000):
+        extra = rng.randrange(256)
+        body = rng.randbytes(rng.randrange(5, 270))
+        crc = x25_crc(body[1:] + bytes((extra,)))
+        if rng.random() < 0.5:
+            crc ^= 1 << rng.randrange(16)
+        packet = body + crc.to_bytes(2, "little")
+        assert unsigned_crc_ok(packet, extra) == (x25_crc(body[1:] + bytes((extra,))) == crc)
+    good = _attitude(_mav())
+    assert unsigned_crc_ok(good, mav2.MAVLink_attitude_message.crc_extra)
+    for i in range(1, len(good)):
+        bad = bytearray(good)
+        bad[i] ^= 0x04
+        assert not unsigned_crc_ok(bytes(bad), mav2.MAVLink_attitude_message.crc_extra), i

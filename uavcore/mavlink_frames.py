@@ -64,6 +64,26 @@ def x25_crc(data: bytes | bytearray | memoryview) -> int:
     return _REVERSED_BITS[c & 0xFF] << 8 | _REVERSED_BITS[c >> 8]
 
 
+_REVERSED_BYTE = [bytes((b,)) for b in _REVERSED_BITS]
+"""``_REVERSED_BYTE[b]``: the one byte ``b`` with its bits reversed."""
+
+
+def unsigned_crc_ok(packet: bytes, crc_extra: int) -> bool:
+    """True if the last two bytes of an unsigned packet (MAVLink 1, or 2 without the
+    signed flag: nothing after the CRC) are the CRC-16/MCRF4XX of the bytes between
+    the magic byte and the CRC plus ``crc_extra``, little endian.
+
+    The same answer as comparing :func:`x25_crc` of ``packet[1:-2] + bytes((crc_extra,))``
+    with the CRC field, without building that buffer or reversing the result: the
+    register of ``crc_hqx`` (bit-reversed bytes in) is compared with the bit-reversed
+    CRC bytes (the low byte of the register is the reversed high byte of the CRC).
+    """
+    c = binascii.crc_hqx(
+        _REVERSED_BYTE[crc_extra], binascii.crc_hqx(packet[1:-2].translate(_REVERSED_BITS), 0xFFFF)
+    )
+    return c == _REVERSED_BITS[packet[-2]] << 8 | _REVERSED_BITS[packet[-1]]
+
+
 class Frame(NamedTuple):
     """One packet found by :func:`split_frames`.
 
@@ -117,6 +137,41 @@ def _next_magic(buf: bytes, start: int) -> int:
     if v1 < 0:
         return len(buf) if v2 < 0 else v2
     return v1 if v2 < 0 or v1 < v2 else v2
+
+
+def v2_packets(data: bytes) -> list[bytes] | None:
+    """The packets of ``data`` if it is nothing but complete MAVLink 2 packets (signed
+    or not, back to back from its first byte to its last), else None (empty, any
+    MAVLink 1 packet, garbage, a truncated tail: ask :func:`split_frames`).
+
+    When not None, the list is ``[f.data for f in split_frames(data).frames]`` and
+    ``split_frames`` would find no garbage and no incomplete tail; reading only three
+    header bytes per packet and building no :class:`Frame` makes it the cheap first
+    look at a datagram.
+    """
+    n = len(data)
+    packets: list[bytes] = []
+    i = 0
+    while i < n:
+        if data[i] != MAGIC_V2 or n - i < _OVERHEAD_V2:
+            return None
+        end = i + data[i + 1] + _OVERHEAD_V2
+        if data[i + 2] & IFLAG_SIGNED:
+            end += SIGNATURE_LEN
+        if end > n:
+            return None
+        packets.append(data[i:end])
+        i = end
+    return packets if packets else None
+
+
+def frame_of(packet: bytes) -> Frame:
+    """The :class:`Frame` of one complete packet (as :func:`split_frames` gives it)."""
+    if packet[0] == MAGIC_V1:
+        _, _, seq, sysid, compid, msgid = _V1.unpack_from(packet)
+        return Frame(msgid, sysid, compid, 0, seq, packet)
+    _, _, incompat, _, seq, sysid, compid, lo, hi = _V2.unpack_from(packet)
+    return Frame(lo | (hi << 16), sysid, compid, incompat, seq, packet)
 
 
 def split_frames(data: bytes | bytearray | memoryview) -> Split:

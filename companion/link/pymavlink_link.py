@@ -18,14 +18,28 @@
 
 Receiving: over UDP without signing, :meth:`PymavlinkLink.poll` reads the datagrams
 itself (through the connection's own ``recv``, which also learns ``udpin``'s peer),
-splits them by their headers (:func:`uavcore.mavlink_frames.split_frames`; a
-datagram may hold several packets) and accepts or rejects each packet as pymavlink's
-parser does: unknown incompat flags and bad CRCs are dropped (counted in
-``mav.total_receive_errors``, with garbage runs and a truncated tail), unknown
-message ids are accepted. Only the autopilot's messages that the telemetry or the
-link read are decoded by pymavlink; the others give their ``time_boot_ms`` from
-their bytes (:mod:`companion.link.wire_layout`). Other transports and signed links
-use pymavlink's ``recv_msg``. Either way ``stop()`` is checked before every message.
+splits them by their headers (a datagram may hold several packets) and accepts or
+rejects each packet as pymavlink's parser does: unknown incompat flags and bad CRCs
+are dropped (counted in ``mav.total_receive_errors``, with garbage runs and a
+truncated tail), unknown message ids are accepted. The autopilot's packets go one of
+two ways:
+
+- fast (:meth:`PymavlinkLink._take_packet`): a datagram of nothing but complete
+  MAVLink 2 packets (:func:`uavcore.mavlink_frames.v2_packets`), a packet without
+  incompat flags of a known message of our autopilot (sysid, 1): the CRC is checked
+  on the bytes; the frequent messages the telemetry reads
+  (:data:`companion.link.telemetry.WIRE_FIELDS`) are read straight from the bytes
+  into the telemetry (:class:`companion.link.wire_layout.FieldsReader`), those it
+  does not read give their ``time_boot_ms`` from their bytes;
+- general (:meth:`PymavlinkLink._take_frame`): everything else (other datagrams are
+  split by :func:`uavcore.mavlink_frames.split_frames`; MAVLink 1, signed, other
+  senders, unknown ids, HEARTBEAT, COMMAND_ACK, ...). The autopilot's messages that
+  the telemetry or the link read are decoded by pymavlink, the others give their
+  ``time_boot_ms`` from their bytes (:mod:`companion.link.wire_layout`).
+
+Both ways give the same telemetry, counters and tlog (tests/companion/
+test_receive_fast_path.py). Other transports and signed links use pymavlink's
+``recv_msg``. Either way ``stop()`` is checked before every message.
 
 Sending: SET_ATTITUDE_TARGET, once per control tick, is packed by
 :func:`companion.link.attitude_packet.pack_attitude_target` (the bytes pymavlink would
@@ -46,6 +60,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -58,14 +73,40 @@ from companion.link.api import AttitudeCommand, AutopilotInfo, CommandResult
 from companion.link.attitude_packet import pack_attitude_target
 from companion.link.commands import CommandTracker
 from companion.link.profiles import ARDUPILOT_DATA_STREAMS_HZ, Profile
-from companion.link.telemetry import MavlinkTelemetry, TelemetrySnapshot
-from companion.link.wire_layout import crc_ok, read_uint32, wire_layouts
-from uavcore.mavlink_frames import IFLAG_SIGNED, Frame, split_frames
+from companion.link.telemetry import (
+    DECODED_MESSAGES,
+    WIRE_FIELDS,
+    MavlinkTelemetry,
+    TelemetrySnapshot,
+)
+from companion.link.wire_layout import (
+    FieldsReader,
+    crc_ok,
+    fields_reader,
+    read_uint32,
+    wire_layouts,
+)
+from uavcore.mavlink_frames import (
+    HEADER_LEN_V2,
+    IFLAG_SIGNED,
+    MAGIC_V2,
+    Frame,
+    frame_of,
+    split_frames,
+    unsigned_crc_ok,
+    v2_packets,
+)
 
 mavutil.set_dialect("ardupilotmega")
 _LAYOUTS = wire_layouts(mavutil.mavlink.mavlink_map)
 _LINK_MESSAGES = frozenset(("COMMAND_ACK", "PARAM_VALUE"))
 """Messages the link itself reads (beyond what :class:`MavlinkTelemetry` reads)."""
+_READERS = {
+    name: fields_reader(mavutil.mavlink.mavlink_map[msgid], WIRE_FIELDS[name])
+    for msgid, layout in _LAYOUTS.items()
+    if (name := layout.name) in WIRE_FIELDS
+}
+_U32 = struct.Struct("<I")
 
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_NAV_LAND = 21
@@ -91,6 +132,57 @@ _TLOG_STAMP = struct.Struct(">Q")
 def _allow_unsigned(mav: Any, msgid: int) -> bool:
     """pymavlink's callback for frames without a valid signature: only RADIO_STATUS."""
     return msgid == MAVLINK_MSG_ID_RADIO_STATUS
+
+
+@dataclass(frozen=True, slots=True)
+class _Route:
+    """How :meth:`PymavlinkLink._take_packet` takes our autopilot's messages of one id.
+
+    Attributes:
+        crc_extra: the message's CRC extra byte.
+        reader, taker: for a :data:`WIRE_FIELDS` message: its fields from the bytes,
+            and the telemetry's function that takes them (else None).
+        time_at: offset of ``time_boot_ms`` in the packet when it is not read by
+            ``reader`` (None: no such field) [bytes].
+        time_end: payload length that holds the whole ``time_boot_ms`` [bytes].
+        sometimes: a message the telemetry decodes only sometimes (ATTITUDE until
+            ATTITUDE_QUATERNION arrives, HEARTBEAT always): while its
+            ``needs_fields`` is true the packet takes the general path.
+    """
+
+    crc_extra: int
+    reader: FieldsReader | None
+    taker: Callable[[tuple[Any, ...], float], None] | None
+    time_at: int | None
+    time_end: int
+    sometimes: str | None
+
+
+def _routes(telemetry: MavlinkTelemetry, sysid: int) -> dict[bytes, _Route]:
+    """The fast routes by packet bytes 5..9 (sysid, compid 1, msgid 24-bit little
+    endian) of every known message of our autopilot but those the link reads."""
+    out: dict[bytes, _Route] = {}
+    for msgid, layout in _LAYOUTS.items():
+        name = layout.name
+        if name in _LINK_MESSAGES:
+            continue
+        key = bytes((sysid, 1)) + msgid.to_bytes(3, "little")
+        off = layout.time_boot_ms_offset
+        if name in WIRE_FIELDS:
+            route = _Route(
+                layout.crc_extra, _READERS[name], telemetry.wire_taker(name), None, 0, None
+            )
+        else:
+            route = _Route(
+                layout.crc_extra,
+                None,
+                None,
+                None if off is None else HEADER_LEN_V2 + off,
+                0 if off is None else off + 4,
+                name if name in DECODED_MESSAGES else None,
+            )
+        out[key] = route
+    return out
 
 
 class PymavlinkLink:
@@ -136,7 +228,8 @@ class PymavlinkLink:
         self.setpoints_sent = 0
         self.rx_errors = 0
         self._datagrams = False
-        self._pending: deque[Frame] = deque()
+        self._pending: deque[bytes] = deque()
+        self._routes = _routes(self._telemetry, sysid)
 
     # --- connection -------------------------------------------------------------------
 
@@ -221,8 +314,8 @@ class PymavlinkLink:
                 self._handle(msg, now)
 
     def _poll_datagrams(self, conn: Any, timeout_s: float, stop: Callable[[], bool] | None) -> int:
-        """:meth:`poll` of an unsigned UDP link: datagrams split by their headers, only
-        the messages we read decoded (see :meth:`_take_frame`)."""
+        """:meth:`poll` of an unsigned UDP link: datagrams split by their headers, each
+        packet taken by :meth:`_take_packet` (module docstring)."""
         pending = self._pending
         n = 0
         deadline = time.monotonic() + max(timeout_s, 0.0)
@@ -231,7 +324,7 @@ class PymavlinkLink:
                 return n
             if pending:
                 n += 1
-                self._take_frame(pending.popleft(), time.monotonic())
+                self._take_packet(pending.popleft(), time.monotonic())
                 continue
             try:
                 data = conn.recv()  # mavudp.recv: recvfrom, and learns udpin's peer
@@ -241,8 +334,12 @@ class PymavlinkLink:
             if data:
                 if conn.first_byte:
                     conn.auto_mavlink_version(data)
+                packets = v2_packets(data) if type(data) is bytes else None
+                if packets is not None:  # the usual datagram: no garbage, no tail
+                    pending.extend(packets)
+                    continue
                 split = split_frames(data)
-                pending.extend(split.frames)
+                pending.extend([f.data for f in split.frames])
                 n += split.garbage_runs
                 conn.mav.total_receive_errors += split.garbage_runs + (split.rest < len(data))
                 continue
@@ -252,6 +349,35 @@ class PymavlinkLink:
             if remaining <= 0.0:
                 return n
             conn.select(min(remaining, 0.02))
+
+    def _take_packet(self, packet: bytes, now: float) -> None:
+        """One packet of an unsigned link: our autopilot's usual MAVLink 2 messages by
+        their :class:`_Route` straight from the bytes, everything else by
+        :meth:`_take_frame` (the same result either way)."""
+        route = self._routes.get(packet[5:10]) if packet[0] == MAGIC_V2 and packet[2] == 0 else None
+        if route is None or (
+            route.sometimes is not None and self._telemetry.needs_fields(route.sometimes)
+        ):
+            self._take_frame(frame_of(packet), now)
+            return
+        if not unsigned_crc_ok(packet, route.crc_extra):
+            self._conn.mav.total_receive_errors += 1
+            return
+        self.rx_messages += 1
+        tlog = self._tlog
+        if tlog is not None:
+            tlog.write(_TLOG_STAMP.pack(int(time.time() * 1e6) & ~3) + packet)
+        if route.taker is not None and route.reader is not None:
+            route.taker(route.reader.read(packet), now)
+            return
+        at = route.time_at
+        if at is None:
+            stamp = None
+        elif packet[1] >= route.time_end:
+            stamp = _U32.unpack_from(packet, at)[0]
+        else:
+            stamp = read_uint32(packet, at - HEADER_LEN_V2)
+        self._telemetry.take_time(stamp, now)
 
     def _take_frame(self, frame: Frame, now: float) -> None:
         """One packet of an unsigned link, accepted or rejected as pymavlink's parser does

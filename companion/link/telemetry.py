@@ -20,6 +20,7 @@ used: it is relative to each vehicle's own home and arrives at a lower rate (30 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -196,13 +197,31 @@ class MavlinkTelemetry:
         ``wall_s`` [s]; True if it was ours. Same as :meth:`update` for such messages."""
         if sysid != self.sysid or compid != 1:
             return False
+        self.take_time(stamp_ms, wall_s)
+        return True
+
+    def take_time(self, stamp_ms: int | None, wall_s: float) -> None:
+        """:meth:`touch` of a message known to be ours (from (sysid, 1))."""
         f = self._f
-        newest = f["time_boot_ms"]
-        if stamp_ms is not None and (newest is None or stamp_ms > newest):
-            f["time_boot_ms"] = stamp_ms
+        if stamp_ms is not None:
+            newest = f["time_boot_ms"]
+            if newest is None or stamp_ms > newest:
+                f["time_boot_ms"] = stamp_ms
         f["wall_rx_s"] = wall_s
         self._snap = None
-        return True
+
+    def wire_taker(self, name: str) -> Callable[[tuple[Any, ...], float], None]:
+        """For a message in :data:`WIRE_FIELDS`: the function that takes one of ours,
+        given its :data:`WIRE_FIELDS` values as decoded (ints and floats, in that
+        order) and its arrival time ``wall_s`` [s]: the same as :meth:`update` of the
+        decoded message, without building it."""
+        takers: dict[str, Callable[[tuple[Any, ...], float], None]] = {
+            "GLOBAL_POSITION_INT": self._take_global_position,
+            "ATTITUDE_QUATERNION": self._take_attitude_quaternion,
+            "SYS_STATUS": self._take_sys_status,
+            "EXTENDED_SYS_STATE": self._take_ext_state,
+        }
+        return takers[name]
 
     def update(self, msg: Any, wall_s: float) -> bool:
         """Take one message received at monotonic ``wall_s`` [s]; True if it was ours."""
@@ -238,23 +257,55 @@ class MavlinkTelemetry:
         )
 
     def _global_position(self, m: Any, wall_s: float) -> None:
-        vel = (m.vx / 100.0, m.vy / 100.0, m.vz / 100.0)
-        self._set(
-            lat_deg=m.lat * 1e-7,
-            lon_deg=m.lon * 1e-7,
-            alt_amsl_m=m.alt / 1000.0,
-            relative_alt_m=m.relative_alt / 1000.0,
-            vel_ned_m_s=vel,
-            position_time_boot_ms=int(m.time_boot_ms),
-            position_wall_s=wall_s,
+        self._position(
+            m.time_boot_ms, m.lat, m.lon, m.alt, m.relative_alt, m.vx, m.vy, m.vz, wall_s
         )
 
+    def _position(
+        self,
+        time_boot_ms: int,
+        lat: int,
+        lon: int,
+        alt: int,
+        relative_alt: int,
+        vx: int,
+        vy: int,
+        vz: int,
+        wall_s: float,
+    ) -> None:
+        """GLOBAL_POSITION_INT's fields in wire units (degE7, mm, cm/s)."""
+        f = self._f
+        f["lat_deg"] = lat * 1e-7
+        f["lon_deg"] = lon * 1e-7
+        f["alt_amsl_m"] = alt / 1000.0
+        f["relative_alt_m"] = relative_alt / 1000.0
+        f["vel_ned_m_s"] = (vx / 100.0, vy / 100.0, vz / 100.0)
+        f["position_time_boot_ms"] = int(time_boot_ms)
+        f["position_wall_s"] = wall_s
+        self._snap = None
+
+    def _take_global_position(self, v: tuple[Any, ...], wall_s: float) -> None:
+        """WIRE_FIELDS: time_boot_ms, lat, lon, alt, relative_alt, vx, vy, vz."""
+        t, lat, lon, alt, relative_alt, vx, vy, vz = v
+        self.take_time(t, wall_s)
+        self._position(t, lat, lon, alt, relative_alt, vx, vy, vz, wall_s)
+
     def _attitude_quaternion(self, m: Any, wall_s: float) -> None:
-        q = (float(m.q1), float(m.q2), float(m.q3), float(m.q4))
-        n = math.sqrt(sum(x * x for x in q))
+        self._quaternion(m.q1, m.q2, m.q3, m.q4)
+
+    def _quaternion(self, q1: float, q2: float, q3: float, q4: float) -> None:
+        """ATTITUDE_QUATERNION's q (w, x, y, z), taken if its norm is finite and > 0.5."""
+        w, x, y, z = float(q1), float(q2), float(q3), float(q4)
+        n = math.sqrt(sum((w * w, x * x, y * y, z * z)))
         if math.isfinite(n) and n > 0.5:
             self._have_quaternion = True
-            self._set(q_frd_to_ned=(q[0] / n, q[1] / n, q[2] / n, q[3] / n))
+            self._f["q_frd_to_ned"] = (w / n, x / n, y / n, z / n)
+            self._snap = None
+
+    def _take_attitude_quaternion(self, v: tuple[Any, ...], wall_s: float) -> None:
+        """WIRE_FIELDS: time_boot_ms, q1, q2, q3, q4."""
+        self.take_time(v[0], wall_s)
+        self._quaternion(v[1], v[2], v[3], v[4])
 
     def _attitude(self, m: Any, wall_s: float) -> None:
         if self._have_quaternion:
@@ -272,8 +323,18 @@ class MavlinkTelemetry:
     def _ext_state(self, m: Any, wall_s: float) -> None:
         self._set(landed_state=int(m.landed_state))
 
+    def _take_ext_state(self, v: tuple[Any, ...], wall_s: float) -> None:
+        """WIRE_FIELDS: landed_state."""
+        self.take_time(None, wall_s)
+        self._f["landed_state"] = int(v[0])
+
     def _sys_status(self, m: Any, wall_s: float) -> None:
         self._set(sensors_health=int(m.onboard_control_sensors_health))
+
+    def _take_sys_status(self, v: tuple[Any, ...], wall_s: float) -> None:
+        """WIRE_FIELDS: onboard_control_sensors_health."""
+        self.take_time(None, wall_s)
+        self._f["sensors_health"] = int(v[0])
 
     def _statustext(self, m: Any, wall_s: float) -> None:
         text = m.text if isinstance(m.text, str) else bytes(m.text).decode("utf-8", "replace")
@@ -294,3 +355,11 @@ _HANDLERS = {
 }
 DECODED_MESSAGES = frozenset(_HANDLERS)
 """Message names whose fields :meth:`MavlinkTelemetry.update` reads beyond ``time_boot_ms``."""
+WIRE_FIELDS: dict[str, tuple[str, ...]] = {
+    "GLOBAL_POSITION_INT": ("time_boot_ms", "lat", "lon", "alt", "relative_alt", "vx", "vy", "vz"),
+    "ATTITUDE_QUATERNION": ("time_boot_ms", "q1", "q2", "q3", "q4"),
+    "SYS_STATUS": ("onboard_control_sensors_health",),
+    "EXTENDED_SYS_STATE": ("landed_state",),
+}
+"""The frequent messages that :meth:`MavlinkTelemetry.wire_taker` takes as plain values:
+the fields it needs, by name, in the order it wants them (the others are rare)."""

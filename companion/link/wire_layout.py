@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import re
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
+from operator import itemgetter
 from typing import Any
 
 from uavcore.mavlink_frames import (
@@ -73,6 +75,63 @@ def wire_layouts(mavlink_map: dict[int, Any]) -> dict[int, WireLayout]:
             offset = field_offset(msgtype, "time_boot_ms")
         out[msgid] = WireLayout(msgtype.msgname, int(msgtype.crc_extra), offset)
     return out
+
+
+@dataclass(frozen=True, slots=True)
+class FieldsReader:
+    """Some scalar fields of one message type, read from the bytes of an unsigned
+    MAVLink 2 packet with the values pymavlink's ``MAVLink.decode`` gives them.
+
+    As ``decode``: the payload is zero-padded to the message's full size (MAVLink 2
+    trailing-zero truncation) and bytes beyond it are ignored; the whole payload is
+    unpacked by the message's own wire struct and the fields are picked from it.
+
+    Attributes:
+        payload: the message's wire payload struct (extensions included), little endian.
+        pick: the fields' values, in the order asked, from the unpacked payload tuple.
+    """
+
+    payload: struct.Struct
+    pick: Callable[[tuple[Any, ...]], tuple[Any, ...]]
+
+    def read(self, packet: bytes) -> tuple[Any, ...]:
+        """The fields of ``packet`` (an unsigned MAVLink 2 packet of this message)."""
+        size = self.payload.size
+        length = packet[1]
+        if length >= size:
+            return self.pick(self.payload.unpack_from(packet, HEADER_LEN_V2))
+        body = packet[HEADER_LEN_V2 : HEADER_LEN_V2 + length]
+        return self.pick(self.payload.unpack(body + bytes(size - length)))
+
+
+def fields_reader(msgtype: Any, fields: tuple[str, ...]) -> FieldsReader:
+    """A :class:`FieldsReader` of ``fields`` (scalar numeric fields, not arrays or
+    strings) of the pymavlink message class ``msgtype``.
+
+    A field's position in the unpacked tuple is the items of the struct tokens before
+    it in wire order (``ordered_fieldnames``): a ``'4f'`` array gives 4, a ``'20s'``
+    string 1.
+    """
+    tokens = _FIELD.findall(msgtype.unpacker.format.lstrip("<"))
+    names = list(msgtype.ordered_fieldnames)
+    if len(tokens) != len(names) or not fields:
+        raise ValueError(f"{msgtype.msgname}: cannot read {fields}")
+    items = [1 if code == "s" else int(count or 1) for count, code in tokens]
+    positions = []
+    for field in fields:
+        k = names.index(field)
+        count, code = tokens[k]
+        if code == "s" or int(count or 1) != 1:
+            raise ValueError(f"{msgtype.msgname}.{field} is not a scalar number")
+        positions.append(sum(items[:k]))
+    payload = struct.Struct(msgtype.unpacker.format)
+    if positions == list(range(positions[0], positions[0] + len(positions))):
+        pick: Callable[[tuple[Any, ...]], tuple[Any, ...]] = itemgetter(
+            slice(positions[0], positions[0] + len(positions))
+        )
+    else:
+        pick = itemgetter(*positions)
+    return FieldsReader(payload, pick)
 
 
 def crc_end(frame: bytes) -> int:
