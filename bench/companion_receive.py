@@ -37,6 +37,8 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -213,7 +215,7 @@ def main() -> int:
         receive_us(folder, datagrams)  # warm-up
         total = statistics.median(receive_us(folder, datagrams) for _ in range(REPEATS))
         link = _link(folder, [])
-        q = (0.99, 0.01, -0.02, 0.1)
+        q = np.array([0.99, 0.01, -0.02, 0.1])  # the flight loop sends the guard's array
         cmds = [AttitudeCommand(20 * k, q, 0.55 + 1e-4 * k) for k in range(500)]
         state = {"i": 0}
 

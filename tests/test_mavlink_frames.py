@@ -14,6 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav2
 from uavcore.mavlink_frames import (
     IFLAG_SIGNED,
     Frame,
+    crc_field,
     frame_of,
     split_frames,
     unsigned_crc_ok,
@@ -256,3 +257,12 @@ def test_unsigned_crc_ok_matches_x25_crc_on_random_packets() -> None:
         bad = bytearray(good)
         bad[i] ^= 0x04
         assert not unsigned_crc_ok(bytes(bad), mav2.MAVLink_attitude_message.crc_extra), i
+
+
+def test_crc_field_is_the_packed_x25_crc() -> None:
+    rng = random.Random(6)
+    for n in [1, 2, 11, *(rng.randrange(1, 300) for _ in range(500))]:
+        unsigned = rng.randbytes(n)
+        extra = rng.randrange(256)
+        want = x25_crc(unsigned[1:] + bytes((extra,))).to_bytes(2, "little")
+        assert crc_field(unsigned, extra) == want

@@ -68,6 +68,17 @@ _REVERSED_BYTE = [bytes((b,)) for b in _REVERSED_BITS]
 """``_REVERSED_BYTE[b]``: the one byte ``b`` with its bits reversed."""
 
 
+def crc_field(unsigned: bytes, crc_extra: int) -> bytes:
+    """The two CRC bytes (little endian, as on the wire) of a packet whose header and
+    payload are ``unsigned`` (magic byte first; the CRC covers what follows it, plus
+    ``crc_extra``): ``struct.pack("<H", x25_crc(unsigned[1:] + bytes((crc_extra,))))``
+    without building that buffer."""
+    c = binascii.crc_hqx(
+        _REVERSED_BYTE[crc_extra], binascii.crc_hqx(unsigned[1:].translate(_REVERSED_BITS), 0xFFFF)
+    )
+    return bytes((_REVERSED_BITS[c >> 8], _REVERSED_BITS[c & 0xFF]))
+
+
 def unsigned_crc_ok(packet: bytes, crc_extra: int) -> bool:
     """True if the last two bytes of an unsigned packet (MAVLink 1, or 2 without the
     signed flag: nothing after the CRC) are the CRC-16/MCRF4XX of the bytes between

@@ -163,6 +163,9 @@ class MavlinkTelemetry:
         self._f: dict[str, Any] = dict(_NO_TELEMETRY)
         self._snap: TelemetrySnapshot | None = None
         self._have_quaternion = False
+        self.time_boot_ms: int | None = None
+        """``snapshot().time_boot_ms`` without building a snapshot (a plain attribute:
+        the lockstep clock reads it after every message) [ms]."""
 
     def snapshot(self) -> TelemetrySnapshot:
         """The newest telemetry (immutable; the same object until the next change)."""
@@ -174,12 +177,6 @@ class MavlinkTelemetry:
             snap.__dict__.update(self._f)
             self._snap = snap
         return snap
-
-    @property
-    def time_boot_ms(self) -> int | None:
-        """``snapshot().time_boot_ms`` without building a snapshot [ms]."""
-        t: int | None = self._f["time_boot_ms"]
-        return t
 
     def needs_fields(self, name: str) -> bool:
         """True if :meth:`update` would read fields of a ``name`` message other than
@@ -204,9 +201,9 @@ class MavlinkTelemetry:
         """:meth:`touch` of a message known to be ours (from (sysid, 1))."""
         f = self._f
         if stamp_ms is not None:
-            newest = f["time_boot_ms"]
+            newest = self.time_boot_ms
             if newest is None or stamp_ms > newest:
-                f["time_boot_ms"] = stamp_ms
+                f["time_boot_ms"] = self.time_boot_ms = stamp_ms
         f["wall_rx_s"] = wall_s
         self._snap = None
 
