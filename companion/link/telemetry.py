@@ -131,13 +131,16 @@ def state_in_mission_frame(snap: TelemetrySnapshot, frame: NedFrame) -> VehicleS
         return None
     pos = np.array(frame.ned(snap.lat_deg, snap.lon_deg, snap.alt_amsl_m), dtype=float)
     q = np.array(snap.q_frd_to_ned if snap.q_frd_to_ned is not None else (1.0, 0.0, 0.0, 0.0))
-    return VehicleState(
+    # what VehicleState(...) builds, without its 5 frozen-attribute stores (once per tick)
+    state = object.__new__(VehicleState)
+    state.__dict__.update(
         pos_ned_m=pos,
         vel_ned_m_s=np.array(snap.vel_ned_m_s, dtype=float),
         q_frd_to_ned=q,
         euler_rad=euler_zyx_from_quat(q),
         time_boot_ms=int(snap.position_time_boot_ms or 0),
     )
+    return state
 
 
 _NO_TELEMETRY: dict[str, Any] = vars(TelemetrySnapshot()).copy()

@@ -1,4 +1,5 @@
-"""PymavlinkLink's fast receive path against the frozen receive path it replaced.
+"""PymavlinkLink's fast receive path against the frozen receive path it replaced
+(and state_in_mission_frame against its frozen copy).
 
 Random streams of valid and hostile datagrams (every message of the dialect with
 random payloads, truncated and over-long payloads, NaN and infinite floats, MAVLink 1,
@@ -24,16 +25,23 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 from companion.link import pymavlink_link as pl
 from companion.link.profiles import PX4
-from companion.link.telemetry import WIRE_FIELDS
+from companion.link.telemetry import (
+    WIRE_FIELDS,
+    TelemetrySnapshot,
+    VehicleState,
+    state_in_mission_frame,
+)
 from companion.link.wire_layout import fields_reader
 from tests.companion.frozen_receive import FrozenLink
+from uavcore.geo import GeoPoint, NedFrame
 from uavcore.mavlink_frames import x25_crc
-from uavcore.rotation import quat_from_euler_zyx
+from uavcore.rotation import euler_zyx_from_quat, quat_from_euler_zyx
 
 SYSID = 3
 _KNOWN = sorted(mav2.mavlink_map)
@@ -372,3 +380,58 @@ def test_fields_reader_refuses_arrays_and_strings() -> None:
         fields_reader(mav2.MAVLink_attitude_target_message, ("q",))
     with pytest.raises(ValueError):
         fields_reader(mav2.MAVLink_statustext_message, ("text",))
+
+
+def _frozen_state_in_mission_frame(snap: Any, frame: Any) -> VehicleState | None:
+    """companion.link.telemetry.state_in_mission_frame at 7c72507."""
+    if (
+        snap.lat_deg is None
+        or snap.lon_deg is None
+        or snap.alt_amsl_m is None
+        or snap.vel_ned_m_s is None
+    ):
+        return None
+    pos = np.array(frame.ned(snap.lat_deg, snap.lon_deg, snap.alt_amsl_m), dtype=float)
+    q = np.array(snap.q_frd_to_ned if snap.q_frd_to_ned is not None else (1.0, 0.0, 0.0, 0.0))
+    return VehicleState(
+        pos_ned_m=pos,
+        vel_ned_m_s=np.array(snap.vel_ned_m_s, dtype=float),
+        q_frd_to_ned=q,
+        euler_rad=euler_zyx_from_quat(q),
+        time_boot_ms=int(snap.position_time_boot_ms or 0),
+    )
+
+
+def test_state_in_mission_frame_equals_the_frozen_one() -> None:
+    rng = random.Random(9)
+    frame = NedFrame(GeoPoint(47.397742, 8.545594, 488.0))
+
+    def maybe(value: Any) -> Any:
+        return None if rng.random() < 0.1 else value
+
+    for _ in range(2000):
+        q = tuple(rng.choice([rng.gauss(0, 1), *_ODD_FLOATS]) for _ in range(4))
+        snap = TelemetrySnapshot(
+            lat_deg=maybe(47.3977 + rng.gauss(0, 0.01)),
+            lon_deg=maybe(8.5456 + rng.gauss(0, 0.01)),
+            alt_amsl_m=maybe(rng.uniform(400, 600)),
+            vel_ned_m_s=maybe((rng.gauss(0, 3), rng.gauss(0, 3), rng.gauss(0, 1))),
+            q_frd_to_ned=maybe(q),
+            position_time_boot_ms=maybe(rng.randrange(2**32)),
+        )
+        want = _frozen_state_in_mission_frame(snap, frame)
+        got = state_in_mission_frame(snap, frame)
+        if want is None:
+            assert got is None
+            continue
+        assert got is not None and type(got) is VehicleState
+        assert vars(got).keys() == vars(want).keys()
+        for name, value in vars(want).items():
+            other = getattr(got, name)
+            if isinstance(value, np.ndarray):
+                assert other.dtype == value.dtype and other.shape == value.shape
+                assert other.tobytes() == value.tobytes(), name
+            else:
+                assert type(other) is type(value) and other == value, name
+        with pytest.raises(AttributeError):
+            got.time_boot_ms = 1  # type: ignore[misc]  # still frozen
