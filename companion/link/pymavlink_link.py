@@ -160,8 +160,11 @@ class _Route:
 
 def _routes(telemetry: MavlinkTelemetry, sysid: int) -> dict[bytes, _Route]:
     """The fast routes by packet bytes 5..9 (sysid, compid 1, msgid 24-bit little
-    endian) of every known message of our autopilot but those the link reads."""
+    endian) of every known message of our autopilot but those the link reads (none
+    for a sysid that no packet can carry)."""
     out: dict[bytes, _Route] = {}
+    if not 0 <= sysid <= 255:
+        return out
     for msgid, layout in _LAYOUTS.items():
         name = layout.name
         if name in _LINK_MESSAGES:
