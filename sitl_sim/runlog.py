@@ -25,6 +25,12 @@ STATE_COLUMNS = (
     "qw", "qx", "qy", "qz", "p_rad_s", "q_rad_s", "r_rad_s",
     "pwm1_us", "pwm2_us", "pwm3_us", "pwm4_us", "armed", "mode",
 )  # fmt: skip
+_ROW_TAIL = ",".join(["%.6g"] * 13 + ["%.1f"] * 4 + ["%d", "%s"]) + "\r\n"
+"""one CSV row after its time column: what ``csv.writer`` makes of the formatted fields"""
+_NEEDS_QUOTES = frozenset(',"\r\n')
+"""characters that make ``csv.writer`` quote a field (a mode name with one takes its path)"""
+_TakenRows = tuple[float, list[list[float]], list[list[float]], list[bool], list[str]]
+"""(t_s, state rows' first 13 values, PWM rows, armed, modes) of one ``take_state``"""
 
 
 class RunLog:
@@ -37,6 +43,8 @@ class RunLog:
         self._events: IO[str] | None = None
         self._files: list[IO[str]] = []
         self._writers: list[Any] = []
+        self._taken: list[_TakenRows] = []
+        """rows taken by ``take_state``, not written yet"""
         if folder is None:
             return
         folder.mkdir(parents=True, exist_ok=True)
@@ -62,21 +70,50 @@ class RunLog:
         self, t_s: float, state: np.ndarray, pwm_us: np.ndarray, armed: list[bool], modes: list[str]
     ) -> None:
         """Write one row per vehicle from the world state (N, 17) and PWM (N, 4)."""
+        self.take_state(t_s, state, pwm_us, armed, modes)
+        self.write_taken()
+
+    def take_state(
+        self, t_s: float, state: np.ndarray, pwm_us: np.ndarray, armed: list[bool], modes: list[str]
+    ) -> None:
+        """:meth:`state`'s rows as of now, written at the next :meth:`write_taken` (or close).
+
+        The values are copied now, so the caller may go on changing ``state`` and ``pwm_us``;
+        lockstep takes the rows inside a tick and writes them once its telemetry is out.
+        """
         if not self._writers:
             return
         self._next_state_s = (
             math.floor(t_s / self.state_period_s + 1e-9) + 1
         ) * self.state_period_s
-        for i, w in enumerate(self._writers):
-            x = state[i]
-            w.writerow(
-                [f"{t_s:.4f}"]
-                + [f"{v:.6g}" for v in x[:13]]
-                + [f"{v:.1f}" for v in pwm_us[i]]
-                + [int(armed[i]), modes[i]]
-            )
+        n = len(self._writers)
+        self._taken.append(
+            (t_s, state[:n, :13].tolist(), pwm_us[:n].tolist(), list(armed), list(modes))
+        )
+
+    def write_taken(self) -> None:
+        """Write the rows taken by :meth:`take_state` since the last call, in order."""
+        taken = self._taken
+        if not taken:
+            return
+        row_tail = _ROW_TAIL
+        for t_s, xs, pwms, armed, modes in taken:
+            head = f"{t_s:.4f},"
+            for i, (fh, w) in enumerate(zip(self._files, self._writers, strict=True)):
+                mode = modes[i]
+                if isinstance(mode, str) and not _NEEDS_QUOTES.intersection(mode):
+                    fh.write(head + row_tail % (*xs[i], *pwms[i], int(armed[i]), mode))
+                else:  # the csv module's quoting (never for the shipped mode names)
+                    w.writerow(
+                        [f"{t_s:.4f}"]
+                        + [f"{v:.6g}" for v in xs[i]]
+                        + [f"{v:.1f}" for v in pwms[i]]
+                        + [int(armed[i]), mode]
+                    )
+        taken.clear()
 
     def close(self) -> None:
+        self.write_taken()
         if self._events is not None:
             self._events.close()
             self._events = None

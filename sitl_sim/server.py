@@ -225,6 +225,21 @@ class Sitl:
             on_ground=float(x[2]) >= self.world.ground_down_m - 1e-6,
         )
 
+    def _snapshots(self) -> list[VehicleSnapshot]:
+        """``_snapshot(i)`` of every vehicle, from one copy of the world state.
+
+        The same values; each vehicle's fields are views of its own rows of that copy
+        (a firmware keeps its last snapshot: it must not change with the world).
+        """
+        x = self.world.state.copy()
+        pos = x[:, L.POS] - self.home_offset_ned_m
+        ground = (x[:, 2] >= self.world.ground_down_m - 1e-6).tolist()
+        vel, quat, rates = x[:, L.VEL], x[:, L.QUAT], x[:, L.RATES]
+        return [
+            VehicleSnapshot(pos[i], vel[i], quat[i], rates[i], ground[i])
+            for i in range(len(ground))
+        ]
+
     def _telemetry(self, i: int) -> TelemetrySnapshot:
         x = self.world.state[i].copy()  # one private copy; the fields are views of it
         motor = self.cfg.airframes[i].motor
@@ -254,13 +269,16 @@ class Sitl:
                 ep.poll(now)
         state = self.world.state
         attitude = self.attitude
+        dt_att = self.dt_att
         shaft_power_w = fleet_rotor_shaft_power_w(self._drag_n_m_s2, state[:, L.ROTOR]).tolist()
+        snaps = self._snapshots()
+        versions = self._params_version
         for i, fw in enumerate(self.firmwares):
-            if fw.params_version != self._params_version[i]:
+            if fw.params_version != versions[i]:
                 attitude.set_params(i, fw.attitude_params())
-                self._params_version[i] = fw.params_version
-            fw.set_rotor_speeds(state[i, L.ROTOR], shaft_power_w[i])
-            out = fw.step(now, self._snapshot(i), self.dt_att)
+                versions[i] = fw.params_version
+            fw.set_shaft_power_w(shaft_power_w[i])
+            out = fw.step(now, snaps[i], dt_att)
             for ev in out.events:
                 self.endpoints[i].send_statustext(ev.severity, ev.text, now)
                 self.log.event(now, i, "statustext", ev.text, severity=int(ev.severity))
@@ -275,13 +293,16 @@ class Sitl:
         for ep, snap in zip(self.endpoints, self._telemetry_of, strict=True):
             ep.publish(self.now_s, snap, flush)
         if self.log.state_due(self.now_s):
-            self.log.state(
+            # taken now, written after the tick's telemetry in lockstep (run), else at once
+            self.log.take_state(
                 self.now_s,
                 self.world.state,
                 self.world.pwm_us,
                 [fw.armed for fw in self.firmwares],
-                [fw.heartbeat().mode_name for fw in self.firmwares],
+                [fw.mode.name for fw in self.firmwares],  # heartbeat().mode_name
             )
+            if not self._lockstep:
+                self.log.write_taken()
 
     def _report_contact(self, kind: str, a: int, b: int, dist: float) -> None:
         self.summary.contacts += 1
@@ -367,6 +388,7 @@ class Sitl:
                         self.frame()
                     for ep in self.endpoints:
                         ep.flush()  # the tick's telemetry, one datagram per link
+                    self.log.write_taken()  # while the participants compute their answers
                     self._wait_for_answers(time.monotonic() + clock.lockstep_timeout_s)
                 else:
                     self.frame()

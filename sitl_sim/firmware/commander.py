@@ -386,6 +386,14 @@ class VehicleFirmware:
         self._rotor_speed_rad_s = np.array(rotor_speed_rad_s, dtype=float)
         self._shaft_power_w = shaft_power_w
 
+    def set_shaft_power_w(self, shaft_power_w: float) -> None:
+        """The rotors' :func:`rotor_shaft_power_w` [W] for the battery (call before ``step``).
+
+        :meth:`set_rotor_speeds` with the power given, without the speeds (which the
+        battery reads only when no power is given): the server's per-frame call.
+        """
+        self._shaft_power_w = shaft_power_w
+
     def estimator_ready(self, now_s: float) -> bool:
         """ArduPilot persona: "EKF/GPS" ready (``now_s >= SIM_EKF_READY_T``); PX4 always.
 
