@@ -50,7 +50,7 @@ from sitl_sim.firmware.api import Firmware, Persona, Severity
 from sitl_sim.mavlink.counters import Count
 from sitl_sim.mavlink.framing import FrameEncoder
 from sitl_sim.mavlink.handlers import ClientInfo, MessageHandlers
-from sitl_sim.mavlink.receive import decode_datagram
+from sitl_sim.mavlink.receive import decode_datagram, decode_set_attitude_target
 from sitl_sim.mavlink.signing import SigningConfig, SigningState, Verdict
 from sitl_sim.mavlink.streams import (
     GCS_PROFILES,
@@ -527,6 +527,23 @@ class VehicleEndpoint:
         return handled
 
     def _handle_datagram(self, link: Link, data: bytes, addr: tuple[str, int], now_s: float) -> int:
+        # the lockstep set-point, one clean unsigned frame, signing off, not our own echo:
+        # what the general path below does with it, without building a message object
+        fields = decode_set_attitude_target(data) if self.signing.key is None else None
+        if fields is not None and (data[5] != self.sysid or data[6] != MAV_COMP_ID_AUTOPILOT1):
+            if addr != link.peer:
+                self._flush_link(link)  # what was queued goes to whom it was for
+                link.peer = addr
+            link.rx_messages += 1
+            self._counters[Count.RX_MESSAGES] += 1
+            if self.tlog is not None:
+                self.tlog.write(now_s, data)
+            try:
+                self.handlers.set_attitude_target_fields(link, fields, now_s)
+            except Exception:
+                log.exception("handling %s failed", "SET_ATTITUDE_TARGET")
+                self.count(Count.HANDLER_ERROR)
+            return 1
         # clean unsigned hot frames (the lockstep traffic) skip pymavlink's byte-wise parser
         msgs = decode_datagram(data)
         if msgs is None:

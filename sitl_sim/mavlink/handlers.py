@@ -34,7 +34,7 @@ import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -99,6 +99,9 @@ def param_value_message(pv: ParamValue, persona: Persona) -> mavlink2.MAVLink_me
     if pv.type == ParamType.INT32 and persona == Persona.PX4:
         return _BytewiseParamValue(name, _int32(pv.value), count, index)
     return mavlink2.MAVLink_param_value_message(name, float(pv.value), int(pv.type), count, index)
+
+
+_NO_THRUST_BODY = (0.0, 0.0, 0.0)
 
 
 def _thrust_body(msg: mavlink2.MAVLink_message) -> tuple[float, float, float]:
@@ -324,7 +327,6 @@ class MessageHandlers:
     def _set_attitude_target(self, link: Link, msg: mavlink2.MAVLink_message, now_s: float) -> None:
         if not self._for_us(msg.target_system, msg.target_component):
             return
-        ep = self.ep
         q = msg.q
         target = AttitudeTargetIn(
             time_boot_ms=int(msg.time_boot_ms),
@@ -338,6 +340,28 @@ class MessageHandlers:
             thrust=float(msg.thrust),
             thrust_body=_thrust_body(msg),
         )
+        self._attitude_target(target, now_s)
+
+    def set_attitude_target_fields(self, link: Link, f: tuple[Any, ...], now_s: float) -> None:
+        """SET_ATTITUDE_TARGET from its unpacked payload ``f`` (the endpoint's fast path).
+
+        ``f`` as :func:`sitl_sim.mavlink.receive.decode_set_attitude_target` gives it (the
+        values pymavlink's message would carry): what dispatching the message does.
+        """
+        if not self._for_us(f[9], f[10]):
+            return
+        target = AttitudeTargetIn(
+            time_boot_ms=f[0],
+            type_mask=f[11],
+            q=(f[1], f[2], f[3], f[4]),
+            body_rates_frd_rad_s=(f[5], f[6], f[7]),
+            thrust=f[8],
+            thrust_body=_NO_THRUST_BODY,  # not in this dialect's message: _thrust_body's zeros
+        )
+        self._attitude_target(target, now_s)
+
+    def _attitude_target(self, target: AttitudeTargetIn, now_s: float) -> None:
+        ep = self.ep
         ep.last_setpoint_time_boot_ms = target.time_boot_ms
         ep.last_setpoint_wall_s = time.monotonic()
         ep.last_setpoint_now_s = now_s

@@ -26,6 +26,7 @@ the first trailing NUL. What is not reproduced: pymavlink's parser statistics
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -158,3 +159,44 @@ def decode_datagram(data: bytes) -> list[mavlink2.MAVLink_message] | None:
             return None
         out.append(msg)
     return out
+
+
+_SET_ATTITUDE_TARGET = LAYOUTS[mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET]
+_SAT_ID_BYTES = mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET.to_bytes(3, "little")
+"""the message id as it stands in a MAVLink 2 header (bytes 7-9)"""
+_SAT_FORMAT = "<I4fffffBBB"
+"""the payload layout ``decode_set_attitude_target`` documents (pymavlink's, checked)"""
+_SAT_FAST = _SET_ATTITUDE_TARGET.cls.unpacker.format == _SAT_FORMAT
+"""False if another pymavlink lays the message out otherwise: then never the fast path"""
+
+
+def decode_set_attitude_target(data: bytes) -> tuple[Any, ...] | None:
+    """The unpacked payload of a datagram that is exactly one clean SET_ATTITUDE_TARGET.
+
+    The lockstep set-point, without a message object: for a datagram that is one unsigned
+    MAVLink 2 frame (incompat flags 0) of SET_ATTITUDE_TARGET with a good CRC, the
+    payload's values as ``MAVLink.decode`` unpacks them (zeros for a payload cut short,
+    extra bytes ignored), in wire order: ``(time_boot_ms, q[0..3], body_roll_rate,
+    body_pitch_rate, body_yaw_rate, thrust, target_system, target_component,
+    type_mask)``. Anything else gives None (the caller takes the general path).
+    """
+    n = len(data)
+    if (
+        not _SAT_FAST
+        or n < _OVERHEAD_V2
+        or data[0] != MAGIC_V2
+        or data[2] != 0
+        or data[1] + _OVERHEAD_V2 != n
+        or data[7:10] != _SAT_ID_BYTES
+    ):
+        return None
+    end = n - CRC_LEN
+    if x25_crc(data[1:end] + _SET_ATTITUDE_TARGET.crc_extra) != data[end] | data[end + 1] << 8:
+        return None
+    payload = data[HEADER_LEN_V2:end]
+    short = _SET_ATTITUDE_TARGET.size - len(payload)
+    if short > 0:
+        payload += bytes(short)
+    elif short < 0:
+        payload = payload[: _SET_ATTITUDE_TARGET.size]
+    return _SET_ATTITUDE_TARGET.cls.unpacker.unpack(payload)  # type: ignore[no-any-return]
