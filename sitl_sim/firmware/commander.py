@@ -173,6 +173,8 @@ class VehicleFirmware:
         self._now_s = 0.0
 
         self._events: list[StatusText] = []
+        self._last_output = FirmwareOutput(None)
+        """the last event-free ``step`` output (reused while its set-point is the same)"""
         self._last_warn_s = -math.inf
         self._last_thrust_norm = 0.0
         self._rotor_speed_rad_s: np.ndarray | None = None
@@ -253,24 +255,36 @@ class VehicleFirmware:
         return SetpointVerdict(True)
 
     def step(self, now_s: float, state: VehicleSnapshot, dt_s: float) -> FirmwareOutput:
-        """Advance failsafes, auto modes, land detection, auto-disarm; pick the set-point."""
+        """Advance failsafes, auto modes, land detection, auto-disarm; pick the set-point.
+
+        Runs per vehicle and frame: each check that has nothing to do in the usual state
+        (flying, no failsafe) is skipped by its own first test, done here.
+        """
         self._now_s = now_s
         self._snap = state
-        self._refresh_params()
+        if self._cache_version != self.params.version:
+            self._refresh_params()
         self._update_battery(dt_s)
         self._update_land_detector(now_s, state, dt_s)
         if self._px4:
-            self._check_offboard_loss(now_s)
-            self._check_failsafe_action(now_s)
+            if self._mode.behaviour == Behaviour.OFFBOARD:
+                self._check_offboard_loss(now_s)
+            if self._failsafe:
+                self._check_failsafe_action(now_s)
         else:
             self._check_guided_timeout(now_s)
-        self._auto_disarm(now_s)
-        sp = self._setpoint(now_s, state, dt_s) if self._armed else None
+        if self._landed and self._armed:
+            self._auto_disarm(now_s)
+        armed = self._armed
+        sp = self._setpoint(now_s, state, dt_s) if armed else None
         self._last_thrust_norm = 0.0 if sp is None else float(sp.thrust_norm)
-        events: tuple[StatusText, ...] = ()
         if self._events:
             events, self._events = tuple(self._events), []
-        return FirmwareOutput(sp, events)
+            return FirmwareOutput(sp, events)
+        out = self._last_output
+        if out.setpoint is not sp or out.events:
+            out = self._last_output = FirmwareOutput(sp)
+        return out  # immutable: the same object while the set-point is
 
     def heartbeat(self) -> HeartbeatFields:
         """HEARTBEAT fields for the current state (checklist 1.2, 6.1)."""
