@@ -80,6 +80,8 @@ ALT_REACHED_M = 0.3
 HOME_REACHED_M = 0.5
 """RTL return done when within this horizontal distance of home [m]"""
 STATUSTEXT_MAX = 50
+_ACCEPTED = SetpointVerdict(True)
+"""the verdict of every accepted set-point (immutable, so one for all)"""
 
 
 class VehicleFirmware:
@@ -252,7 +254,7 @@ class VehicleFirmware:
         self._last_target = msg
         self._last_target_time_s = now_s
         self._target_times.append(now_s)
-        return SetpointVerdict(True)
+        return _ACCEPTED
 
     def step(self, now_s: float, state: VehicleSnapshot, dt_s: float) -> FirmwareOutput:
         """Advance failsafes, auto modes, land detection, auto-disarm; pick the set-point.

@@ -126,6 +126,14 @@ def decode_px4(
 ) -> tuple[Px4Decoded | None, str]:
     """Validate and decode for the PX4 persona: (decoded, "") or (None, reason)."""
     mask = msg.type_mask
+    if mask == _ALL_RATE_BITS:  # the usual target (attitude + thrust), valid: at once
+        t = msg.thrust
+        if math.isfinite(t) and 0.0 <= t <= 1.0:
+            q, _ = _unit_quat(msg)
+            if q is not None:
+                thrust = float(t)
+                return Px4Decoded(AttitudeSetpoint.of_quaternion(list(q), thrust), thrust), ""
+        # otherwise the general path below gives the reason
     if mask & TYPE_MASK_THROTTLE_IGNORE:
         if last_thrust_norm is None:
             return None, "throttle ignored, no previous thrust"

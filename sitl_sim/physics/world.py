@@ -92,6 +92,8 @@ class World:
         self.pwm_us = np.tile(self.params[:, [L.P_PWM_MIN]], (1, 4))
         self.impact_speed_m_s = np.zeros(n)
         self._wind_rows = np.zeros((n, 3))
+        self._steady_wind: Wind | None = None
+        """the gust-free wind whose (constant) velocity ``_wind_rows`` holds, if any"""
 
     @property
     def n(self) -> int:
@@ -99,15 +101,21 @@ class World:
 
     def set_pwm(self, pwm_us: np.ndarray) -> None:
         """Set the ESC inputs (N, 4) [us] held from now on; NaN is treated as PWM min."""
-        pwm = np.array(pwm_us, dtype=float).reshape(self.n, 4)
-        if not math.isfinite(pwm.sum()):  # finite unless some entry is NaN or inf
+        pwm = np.array(pwm_us, dtype=float)  # a copy: the caller may reuse its array
+        if pwm.shape != self.pwm_us.shape:
+            pwm = pwm.reshape(self.n, 4)
+        # finite unless some entry is NaN or inf (np.add.reduce: ndarray.sum's own call)
+        if not math.isfinite(np.add.reduce(pwm, axis=None)):
             bad = ~np.isfinite(pwm)
             pwm[bad] = np.broadcast_to(self.params[:, [L.P_PWM_MIN]], pwm.shape)[bad]
         self.pwm_us = pwm
 
     def step(self, n_steps: int = 1) -> None:
         """Advance the world by ``n_steps`` integration steps with the current PWM."""
-        self._wind_rows[:] = self.wind.at(self.time_s + 0.5 * n_steps * self.dt_s)
+        wind = self.wind
+        if wind is not self._steady_wind:  # a steady wind's rows stay filled in
+            self._wind_rows[:] = wind.at(self.time_s + 0.5 * n_steps * self.dt_s)
+            self._steady_wind = None if wind.gusts else wind
         rk4_steps(
             self.state,
             self.params,
