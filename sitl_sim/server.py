@@ -32,7 +32,7 @@ from companion.control.gains import GainsFile
 from sitl_sim.clock import ClockConfig, Pacer
 from sitl_sim.closed_loop import LoopRates
 from sitl_sim.firmware.api import Persona, Severity, VehicleSnapshot
-from sitl_sim.firmware.battery import fleet_rotor_shaft_power_w
+from sitl_sim.firmware.battery import FleetShaftPower
 from sitl_sim.firmware.commander import VehicleFirmware
 from sitl_sim.firmware.fleet_attitude import FleetAttitude
 from sitl_sim.firmware.params import ParamStore
@@ -197,6 +197,7 @@ class Sitl:
             self.close()
             raise
         self._drag_n_m_s2 = np.array([a.rotor.drag_torque_coeff_n_m_s2 for a in cfg.airframes])
+        self._shaft_power_w = FleetShaftPower(self._drag_n_m_s2)
         self._lockstep = cfg.clock.kind == "lockstep"
         self._telemetry_of = [partial(self._telemetry, i) for i in range(cfg.n)]
         self._socks = [sock for ep in self.endpoints for sock in ep.sockets()]
@@ -233,7 +234,8 @@ class Sitl:
         """
         x = self.world.state.copy()
         pos = x[:, L.POS] - self.home_offset_ned_m
-        ground = (x[:, 2] >= self.world.ground_down_m - 1e-6).tolist()
+        ground_m = self.world.ground_down_m - 1e-6
+        ground = [d >= ground_m for d in x[:, 2].tolist()]  # Python floats: as _snapshot
         vel, quat, rates = x[:, L.VEL], x[:, L.QUAT], x[:, L.RATES]
         return [
             VehicleSnapshot(pos[i], vel[i], quat[i], rates[i], ground[i])
@@ -270,7 +272,7 @@ class Sitl:
         state = self.world.state
         attitude = self.attitude
         dt_att = self.dt_att
-        shaft_power_w = fleet_rotor_shaft_power_w(self._drag_n_m_s2, state[:, L.ROTOR]).tolist()
+        shaft_power_w = self._shaft_power_w(state[:, L.ROTOR])
         snaps = self._snapshots()
         versions = self._params_version
         for i, fw in enumerate(self.firmwares):

@@ -1,0 +1,87 @@
+"""The frame's per-fleet pieces against what they replaced: ``FleetShaftPower`` (kept
+arrays) against ``fleet_rotor_shaft_power_w``, and ``Sitl._snapshots`` (one copy) against
+``Sitl._snapshot`` per vehicle (the same values, and private: not views of the world)."""
+
+from __future__ import annotations
+
+import math
+import random
+from pathlib import Path
+
+import numpy as np
+
+from companion.control.gains import load_gains
+from sitl_sim.clock import ClockConfig
+from sitl_sim.firmware.battery import FleetShaftPower, fleet_rotor_shaft_power_w
+from sitl_sim.mavlink.endpoint import PortPlan
+from sitl_sim.physics import layout as L
+from sitl_sim.server import Sitl, SitlConfig
+from tests.sitl.conftest import free_port_offset
+from uavcore.airframe import load_airframe
+
+ROOT = Path(__file__).resolve().parents[2]
+_HOSTILE = (math.nan, math.inf, -math.inf, -0.0, 0.0, 1e200, -1e-200, 5e-324)
+
+
+def _value(rng: random.Random, scale: float) -> float:
+    if rng.random() < 0.1:
+        return rng.choice(_HOSTILE)
+    return rng.uniform(-scale, scale)
+
+
+def test_fleet_shaft_power_matches_the_function_bit_for_bit() -> None:
+    rng = random.Random(2)
+    for _ in range(300):
+        n = rng.randint(1, 6)
+        drag = np.array([rng.choice((1e-7, rng.uniform(1e-8, 1e-5), 0.0)) for _ in range(n)])
+        fleet = FleetShaftPower(drag)
+        for _ in range(20):
+            state = np.array([[_value(rng, 1500.0) for _ in range(L.STATE_SIZE)] for _ in range(n)])
+            with np.errstate(all="ignore"):  # hostile speeds overflow, alike
+                got = fleet(state[:, L.ROTOR])
+                ref = fleet_rotor_shaft_power_w(drag, state[:, L.ROTOR]).tolist()
+            assert [repr(v) for v in got] == [repr(v) for v in ref]
+
+
+def _sitl(n: int) -> Sitl:
+    offset = free_port_offset(n)
+    af = load_airframe(ROOT / "configs" / "vehicles" / "x500_quadx.toml")
+    gains = load_gains(ROOT / "configs" / "gains" / "x500_quadx.toml")
+    ports = PortPlan(14580 + offset, 14540 + offset, 18570 + offset, 14550 + offset,
+                     gcs_link=False)  # fmt: skip
+    start = np.array([[3.0 * i, -2.0 * i, 0.0] for i in range(n)])
+    cfg = SitlConfig(
+        airframes=(af,) * n,
+        gains=(gains,) * n,
+        start_ned_m=start,
+        start_yaw_rad=np.zeros(n),
+        clock=ClockConfig("lockstep"),
+        ports=ports,
+    )
+    return Sitl(cfg)
+
+
+def _fields(s: object) -> list[object]:
+    return [v.tobytes() if isinstance(v, np.ndarray) else repr(v) for v in vars(s).values()]
+
+
+def test_snapshots_match_snapshot_of_each_vehicle() -> None:
+    rng = random.Random(9)
+    sitl = _sitl(3)
+    try:
+        for _ in range(200):
+            state = sitl.world.state
+            for i in range(3):
+                state[i] = [_value(rng, 20.0) for _ in range(L.STATE_SIZE)]
+                if rng.random() < 0.3:
+                    state[i, 2] = rng.choice((0.0, -1e-6, -2e-6, 1e-7, -0.5))
+            snaps = sitl._snapshots()
+            for i, s in enumerate(snaps):
+                ref = sitl._snapshot(i)
+                assert _fields(s) == _fields(ref)
+                assert type(s.on_ground) is bool
+            before = [_fields(s) for s in snaps]
+            state[:] = 1234.5  # the world moves on: the snapshots do not
+            assert [_fields(s) for s in snaps] == before
+    finally:
+        sitl.close()
