@@ -46,6 +46,9 @@ from sitl_sim.world_config import ContactMonitor, Obstacle
 from uavcore.airframe import Airframe
 from uavcore.geo import GeoPoint, geodetic_from_ned
 
+_ZEROS_4, _ONES_4 = np.zeros(4), np.ones(4)
+"""the actuator range's bounds, one per rotor (array-array ufuncs are faster)"""
+
 
 @dataclass(frozen=True)
 class SitlConfig:
@@ -198,6 +201,10 @@ class Sitl:
             raise
         self._drag_n_m_s2 = np.array([a.rotor.drag_torque_coeff_n_m_s2 for a in cfg.airframes])
         self._shaft_power_w = FleetShaftPower(self._drag_n_m_s2)
+        motors = [a.motor for a in cfg.airframes]
+        self._pwm_min_us = [np.full(4, m.pwm_min_us) for m in motors]
+        self._pwm_range_us = [np.full(4, m.pwm_max_us - m.pwm_min_us) for m in motors]
+        """per vehicle, PWM min and max - min as arrays [us] (array-array ufuncs are faster)"""
         self._lockstep = cfg.clock.kind == "lockstep"
         self._telemetry_of = [partial(self._telemetry, i) for i in range(cfg.n)]
         self._socks = [sock for ep in self.endpoints for sock in ep.sockets()]
@@ -244,9 +251,11 @@ class Sitl:
 
     def _telemetry(self, i: int) -> TelemetrySnapshot:
         x = self.world.state[i].copy()  # one private copy; the fields are views of it
-        motor = self.cfg.airframes[i].motor
         pwm = self.world.pwm_us[i].copy()
-        norm = (pwm - motor.pwm_min_us) / (motor.pwm_max_us - motor.pwm_min_us)
+        pwm_min_us, pwm_range_us = self._pwm_min_us[i], self._pwm_range_us[i]
+        norm = (pwm - pwm_min_us) / pwm_range_us  # elementwise: as with the scalars
+        np.maximum(norm, _ZEROS_4, out=norm)  # np.clip, without its overhead
+        np.minimum(norm, _ONES_4, out=norm)
         return TelemetrySnapshot(
             time_s=self.now_s,
             pos_ned_m=x[L.POS] - self.home_offset_ned_m[i],
@@ -254,7 +263,7 @@ class Sitl:
             q_frd_to_ned=x[L.QUAT],
             rates_frd_rad_s=x[L.RATES],
             servo_pwm_us=pwm,
-            actuator_norm=np.minimum(np.maximum(norm, 0.0), 1.0),  # np.clip, without its overhead
+            actuator_norm=norm,
         )
 
     def frame(self) -> None:

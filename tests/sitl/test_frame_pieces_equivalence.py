@@ -14,6 +14,7 @@ from companion.control.gains import load_gains
 from sitl_sim.clock import ClockConfig
 from sitl_sim.firmware.battery import FleetShaftPower, fleet_rotor_shaft_power_w
 from sitl_sim.mavlink.endpoint import PortPlan
+from sitl_sim.mavlink.telemetry import TelemetrySnapshot
 from sitl_sim.physics import layout as L
 from sitl_sim.server import Sitl, SitlConfig
 from tests.sitl.conftest import free_port_offset
@@ -83,5 +84,41 @@ def test_snapshots_match_snapshot_of_each_vehicle() -> None:
             before = [_fields(s) for s in snaps]
             state[:] = 1234.5  # the world moves on: the snapshots do not
             assert [_fields(s) for s in snaps] == before
+    finally:
+        sitl.close()
+
+
+def _reference_telemetry(sitl: Sitl, i: int) -> TelemetrySnapshot:
+    """``Sitl._telemetry`` as it was (scalar PWM bounds, np.minimum/np.maximum)."""
+    x = sitl.world.state[i].copy()
+    motor = sitl.cfg.airframes[i].motor
+    pwm = sitl.world.pwm_us[i].copy()
+    norm = (pwm - motor.pwm_min_us) / (motor.pwm_max_us - motor.pwm_min_us)
+    return TelemetrySnapshot(
+        time_s=sitl.now_s,
+        pos_ned_m=x[L.POS] - sitl.home_offset_ned_m[i],
+        vel_ned_m_s=x[L.VEL],
+        q_frd_to_ned=x[L.QUAT],
+        rates_frd_rad_s=x[L.RATES],
+        servo_pwm_us=pwm,
+        actuator_norm=np.minimum(np.maximum(norm, 0.0), 1.0),
+    )
+
+
+def test_telemetry_matches_the_reference() -> None:
+    rng = random.Random(12)
+    sitl = _sitl(2)
+    pwm_values = (math.nan, math.inf, -math.inf, -0.0, 999.0, 1000.0, 2000.0, 2000.5)
+    try:
+        for _ in range(300):
+            for i in range(2):
+                sitl.world.state[i] = [_value(rng, 20.0) for _ in range(L.STATE_SIZE)]
+                sitl.world.pwm_us[i] = [
+                    rng.choice(pwm_values) if rng.random() < 0.3 else rng.uniform(900, 2100)
+                    for _ in range(4)
+                ]
+                got, ref = sitl._telemetry(i), _reference_telemetry(sitl, i)
+                assert type(got) is type(ref)
+                assert _fields(got) == _fields(ref)
     finally:
         sitl.close()
