@@ -341,22 +341,35 @@ class Sitl:
         out, nothing paces the world.)
 
         This is where lockstep reads the sockets (``frame`` does not): once on entry,
-        for everybody, participants or not, then whenever data arrives until the answers
-        are in.
+        for everybody, participants or not (every endpoint with data is polled, every
+        other one flushed: what its poll would do), then whenever data arrives until
+        the answers are in.
         """
-        owner, socks = self._owner, self._socks
+        owner, socks, endpoints = self._owner, self._socks, self.endpoints
+        # every endpoint's poll, for those with nothing to read only its flush: one select
+        # instead of N reads that find nothing (the lockstep usual: answers come later)
+        ready = dict.fromkeys(owner[s.fileno()] for s in select.select(socks, [], [], 0.0)[0])
         for ep in self.endpoints:
-            ep.poll(self.now_s)
+            if ep in ready:
+                ep.poll(self.now_s)
+            else:
+                ep.flush()
+        now_ms = round(self.now_s * 1000.0)  # _answered's threshold
         while True:
             for i in list(self.dropped):
                 stamp = self.endpoints[i].last_setpoint_time_boot_ms
                 if stamp is not None and stamp > self._drop_stamp.get(i, -1):
                     self.dropped.discard(i)
                     self.log.event(self.now_s, i, "lockstep", "rejoined lockstep")
+            dropped = self.dropped
             waiting = [
                 i
                 for i in sorted(self.participants)
-                if i not in self.dropped and not self._answered(i)
+                if i not in dropped
+                and not (
+                    (stamp := endpoints[i].last_setpoint_time_boot_ms) is not None
+                    and stamp >= now_ms
+                )
             ]
             if not waiting:
                 return
