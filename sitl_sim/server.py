@@ -245,7 +245,7 @@ class Sitl:
         ground = [d >= ground_m for d in x[:, 2].tolist()]  # Python floats: as _snapshot
         vel, quat, rates = x[:, L.VEL], x[:, L.QUAT], x[:, L.RATES]
         return [
-            VehicleSnapshot(pos[i], vel[i], quat[i], rates[i], ground[i])
+            VehicleSnapshot.of(pos[i], vel[i], quat[i], rates[i], ground[i])
             for i in range(len(ground))
         ]
 

@@ -194,6 +194,27 @@ class VehicleSnapshot:
     rates_frd_rad_s: np.ndarray
     on_ground: bool
 
+    @classmethod
+    def of(
+        cls,
+        pos_ned_m: np.ndarray,
+        vel_ned_m_s: np.ndarray,
+        q_frd_to_ned: np.ndarray,
+        rates_frd_rad_s: np.ndarray,
+        on_ground: bool,
+    ) -> VehicleSnapshot:
+        """``VehicleSnapshot(...)`` (the same object) without the frozen ``__init__``'s
+        one ``object.__setattr__`` per field: the server builds one per vehicle and frame."""
+        snap = object.__new__(cls)
+        snap.__dict__.update(
+            pos_ned_m=pos_ned_m,
+            vel_ned_m_s=vel_ned_m_s,
+            q_frd_to_ned=q_frd_to_ned,
+            rates_frd_rad_s=rates_frd_rad_s,
+            on_ground=on_ground,
+        )
+        return snap
+
 
 @dataclass(frozen=True)
 class HeartbeatFields:

@@ -4,14 +4,17 @@ arrays) against ``fleet_rotor_shaft_power_w``, and ``Sitl._snapshots`` (one copy
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from companion.control.gains import load_gains
 from sitl_sim.clock import ClockConfig
+from sitl_sim.firmware.api import VehicleSnapshot
 from sitl_sim.firmware.battery import FleetShaftPower, fleet_rotor_shaft_power_w
 from sitl_sim.mavlink.endpoint import PortPlan
 from sitl_sim.mavlink.telemetry import TelemetrySnapshot
@@ -122,3 +125,16 @@ def test_telemetry_matches_the_reference() -> None:
                 assert _fields(got) == _fields(ref)
     finally:
         sitl.close()
+
+
+def test_snapshot_of_is_the_constructors_object() -> None:
+    arrays = [np.arange(3.0), np.arange(3.0) + 1, np.array([1.0, 0, 0, 0]), np.zeros(3)]
+    for on_ground in (True, False):
+        a = VehicleSnapshot(*arrays, on_ground)
+        b = VehicleSnapshot.of(*arrays, on_ground)
+        assert type(a) is type(b)
+        assert list(vars(a).items()) == list(vars(b).items())
+        assert repr(a) == repr(b)
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            b.on_ground = not on_ground  # type: ignore[misc]
+        assert dataclasses.replace(b, on_ground=not on_ground).on_ground is not on_ground
