@@ -348,9 +348,9 @@ class Sitl:
         owner, socks, endpoints = self._owner, self._socks, self.endpoints
         # every endpoint's poll, for those with nothing to read only its flush: one select
         # instead of N reads that find nothing (the lockstep usual: answers come later)
-        ready = dict.fromkeys(owner[s.fileno()] for s in select.select(socks, [], [], 0.0)[0])
+        with_data = dict.fromkeys(owner[s.fileno()] for s in select.select(socks, [], [], 0.0)[0])
         for ep in self.endpoints:
-            if ep in ready:
+            if ep in with_data:
                 ep.poll(self.now_s)
             else:
                 ep.flush()

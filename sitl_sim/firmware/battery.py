@@ -99,7 +99,7 @@ class FleetShaftPower:
         power = self._power_w
         np.add.reduce(cubes, axis=1, out=power)
         np.multiply(self.drag_n_m_s2, power, out=power)
-        return power.tolist()  # type: ignore[no-any-return]
+        return power.tolist()
 
 
 class BatteryModel:

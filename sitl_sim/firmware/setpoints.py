@@ -127,11 +127,11 @@ def decode_px4(
     """Validate and decode for the PX4 persona: (decoded, "") or (None, reason)."""
     mask = msg.type_mask
     if mask == _ALL_RATE_BITS:  # the usual target (attitude + thrust), valid: at once
-        t = msg.thrust
-        if math.isfinite(t) and 0.0 <= t <= 1.0:
+        raw = msg.thrust
+        if math.isfinite(raw) and 0.0 <= raw <= 1.0:
             q, _ = _unit_quat(msg)
             if q is not None:
-                thrust = float(t)
+                thrust = float(raw)
                 return Px4Decoded(AttitudeSetpoint.of_quaternion(list(q), thrust), thrust), ""
         # otherwise the general path below gives the reason
     if mask & TYPE_MASK_THROTTLE_IGNORE:

@@ -199,4 +199,4 @@ def decode_set_attitude_target(data: bytes) -> tuple[Any, ...] | None:
         payload += bytes(short)
     elif short < 0:
         payload = payload[: _SET_ATTITUDE_TARGET.size]
-    return _SET_ATTITUDE_TARGET.cls.unpacker.unpack(payload)  # type: ignore[no-any-return]
+    return _SET_ATTITUDE_TARGET.cls.unpacker.unpack(payload)
