@@ -32,7 +32,7 @@ from companion.control.gains import GainsFile
 from sitl_sim.clock import ClockConfig, Pacer
 from sitl_sim.closed_loop import LoopRates
 from sitl_sim.firmware.api import Persona, Severity, VehicleSnapshot
-from sitl_sim.firmware.battery import FleetShaftPower
+from sitl_sim.firmware.battery import fleet_rotor_shaft_power_w
 from sitl_sim.firmware.commander import VehicleFirmware
 from sitl_sim.firmware.fleet_attitude import FleetAttitude
 from sitl_sim.firmware.params import ParamStore
@@ -200,7 +200,6 @@ class Sitl:
             self.close()
             raise
         self._drag_n_m_s2 = np.array([a.rotor.drag_torque_coeff_n_m_s2 for a in cfg.airframes])
-        self._shaft_power_w = FleetShaftPower(self._drag_n_m_s2)
         motors = [a.motor for a in cfg.airframes]
         self._pwm_min_us = [np.full(4, m.pwm_min_us) for m in motors]
         self._pwm_range_us = [np.full(4, m.pwm_max_us - m.pwm_min_us) for m in motors]
@@ -281,7 +280,7 @@ class Sitl:
         state = self.world.state
         attitude = self.attitude
         dt_att = self.dt_att
-        shaft_power_w = self._shaft_power_w(state[:, L.ROTOR])
+        shaft_power_w = fleet_rotor_shaft_power_w(self._drag_n_m_s2, state[:, L.ROTOR]).tolist()
         snaps = self._snapshots()
         versions = self._params_version
         for i, fw in enumerate(self.firmwares):

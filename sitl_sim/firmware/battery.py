@@ -75,33 +75,6 @@ def fleet_rotor_shaft_power_w(
     return np.asarray(drag_torque_coeff_n_m_s2, dtype=float) * np.add.reduce(w**3, axis=1)
 
 
-class FleetShaftPower:
-    """:func:`fleet_rotor_shaft_power_w` of a fixed fleet, per frame, into kept arrays.
-
-    The same ufuncs on the same values, so the same bits; only the temporaries are
-    allocated once (for N vehicles they cost more than the arithmetic).
-    """
-
-    def __init__(self, drag_torque_coeff_n_m_s2: np.ndarray) -> None:
-        """``drag_torque_coeff_n_m_s2`` (N,) [N m s^2], one per vehicle."""
-        self.drag_n_m_s2 = np.array(drag_torque_coeff_n_m_s2, dtype=float)
-        self._cubes = np.empty((len(self.drag_n_m_s2), 0))
-        self._power_w = np.empty(len(self.drag_n_m_s2))
-
-    def __call__(self, rotor_speed_rad_s: np.ndarray) -> list[float]:
-        """Each vehicle's shaft power [W] from the rotor speeds (N, rotors) [rad/s]."""
-        w = np.asarray(rotor_speed_rad_s, dtype=float)
-        cubes = self._cubes
-        if cubes.shape != w.shape:
-            cubes = self._cubes = np.empty(w.shape)
-        np.abs(w, out=cubes)
-        np.power(cubes, 3, out=cubes)
-        power = self._power_w
-        np.add.reduce(cubes, axis=1, out=power)
-        np.multiply(self.drag_n_m_s2, power, out=power)
-        return power.tolist()
-
-
 class BatteryModel:
     """One battery pack; mutable (consumed charge)."""
 

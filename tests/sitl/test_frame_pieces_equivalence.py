@@ -1,6 +1,7 @@
-"""The frame's per-fleet pieces against what they replaced: ``FleetShaftPower`` (kept
-arrays) against ``fleet_rotor_shaft_power_w``, and ``Sitl._snapshots`` (one copy) against
-``Sitl._snapshot`` per vehicle (the same values, and private: not views of the world)."""
+"""The frame's per-fleet pieces against what they replaced: ``Sitl._snapshots`` (one copy)
+against ``Sitl._snapshot`` per vehicle (the same values, and private: not views of the
+world), ``VehicleSnapshot.of`` against the constructor, ``Sitl._telemetry`` against its
+frozen old copy."""
 
 from __future__ import annotations
 
@@ -15,7 +16,6 @@ import pytest
 from companion.control.gains import load_gains
 from sitl_sim.clock import ClockConfig
 from sitl_sim.firmware.api import VehicleSnapshot
-from sitl_sim.firmware.battery import FleetShaftPower, fleet_rotor_shaft_power_w
 from sitl_sim.mavlink.endpoint import PortPlan
 from sitl_sim.mavlink.telemetry import TelemetrySnapshot
 from sitl_sim.physics import layout as L
@@ -31,20 +31,6 @@ def _value(rng: random.Random, scale: float) -> float:
     if rng.random() < 0.1:
         return rng.choice(_HOSTILE)
     return rng.uniform(-scale, scale)
-
-
-def test_fleet_shaft_power_matches_the_function_bit_for_bit() -> None:
-    rng = random.Random(2)
-    for _ in range(300):
-        n = rng.randint(1, 6)
-        drag = np.array([rng.choice((1e-7, rng.uniform(1e-8, 1e-5), 0.0)) for _ in range(n)])
-        fleet = FleetShaftPower(drag)
-        for _ in range(20):
-            state = np.array([[_value(rng, 1500.0) for _ in range(L.STATE_SIZE)] for _ in range(n)])
-            with np.errstate(all="ignore"):  # hostile speeds overflow, alike
-                got = fleet(state[:, L.ROTOR])
-                ref = fleet_rotor_shaft_power_w(drag, state[:, L.ROTOR]).tolist()
-            assert [repr(v) for v in got] == [repr(v) for v in ref]
 
 
 def _sitl(n: int) -> Sitl:
