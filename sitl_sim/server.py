@@ -46,6 +46,9 @@ from sitl_sim.world_config import ContactMonitor, Obstacle
 from uavcore.airframe import Airframe
 from uavcore.geo import GeoPoint, geodetic_from_ned
 
+_ZEROS_4, _ONES_4 = np.zeros(4), np.ones(4)
+"""the actuator range's bounds, one per rotor (array-array ufuncs are faster)"""
+
 
 @dataclass(frozen=True)
 class SitlConfig:
@@ -197,6 +200,10 @@ class Sitl:
             self.close()
             raise
         self._drag_n_m_s2 = np.array([a.rotor.drag_torque_coeff_n_m_s2 for a in cfg.airframes])
+        motors = [a.motor for a in cfg.airframes]
+        self._pwm_min_us = [np.full(4, m.pwm_min_us) for m in motors]
+        self._pwm_range_us = [np.full(4, m.pwm_max_us - m.pwm_min_us) for m in motors]
+        """per vehicle, PWM min and max - min as arrays [us] (array-array ufuncs are faster)"""
         self._lockstep = cfg.clock.kind == "lockstep"
         self._telemetry_of = [partial(self._telemetry, i) for i in range(cfg.n)]
         self._socks = [sock for ep in self.endpoints for sock in ep.sockets()]
@@ -225,11 +232,29 @@ class Sitl:
             on_ground=float(x[2]) >= self.world.ground_down_m - 1e-6,
         )
 
+    def _snapshots(self) -> list[VehicleSnapshot]:
+        """``_snapshot(i)`` of every vehicle, from one copy of the world state.
+
+        The same values; each vehicle's fields are views of its own rows of that copy
+        (a firmware keeps its last snapshot: it must not change with the world).
+        """
+        x = self.world.state.copy()
+        pos = x[:, L.POS] - self.home_offset_ned_m
+        ground_m = self.world.ground_down_m - 1e-6
+        ground = [d >= ground_m for d in x[:, 2].tolist()]  # Python floats: as _snapshot
+        vel, quat, rates = x[:, L.VEL], x[:, L.QUAT], x[:, L.RATES]
+        return [
+            VehicleSnapshot.of(pos[i], vel[i], quat[i], rates[i], ground[i])
+            for i in range(len(ground))
+        ]
+
     def _telemetry(self, i: int) -> TelemetrySnapshot:
         x = self.world.state[i].copy()  # one private copy; the fields are views of it
-        motor = self.cfg.airframes[i].motor
         pwm = self.world.pwm_us[i].copy()
-        norm = (pwm - motor.pwm_min_us) / (motor.pwm_max_us - motor.pwm_min_us)
+        pwm_min_us, pwm_range_us = self._pwm_min_us[i], self._pwm_range_us[i]
+        norm = (pwm - pwm_min_us) / pwm_range_us  # elementwise: as with the scalars
+        np.maximum(norm, _ZEROS_4, out=norm)  # np.clip, without its overhead
+        np.minimum(norm, _ONES_4, out=norm)
         return TelemetrySnapshot(
             time_s=self.now_s,
             pos_ned_m=x[L.POS] - self.home_offset_ned_m[i],
@@ -237,7 +262,7 @@ class Sitl:
             q_frd_to_ned=x[L.QUAT],
             rates_frd_rad_s=x[L.RATES],
             servo_pwm_us=pwm,
-            actuator_norm=np.minimum(np.maximum(norm, 0.0), 1.0),  # np.clip, without its overhead
+            actuator_norm=norm,
         )
 
     def frame(self) -> None:
@@ -254,13 +279,16 @@ class Sitl:
                 ep.poll(now)
         state = self.world.state
         attitude = self.attitude
+        dt_att = self.dt_att
         shaft_power_w = fleet_rotor_shaft_power_w(self._drag_n_m_s2, state[:, L.ROTOR]).tolist()
+        snaps = self._snapshots()
+        versions = self._params_version
         for i, fw in enumerate(self.firmwares):
-            if fw.params_version != self._params_version[i]:
+            if fw.params_version != versions[i]:
                 attitude.set_params(i, fw.attitude_params())
-                self._params_version[i] = fw.params_version
-            fw.set_rotor_speeds(state[i, L.ROTOR], shaft_power_w[i])
-            out = fw.step(now, self._snapshot(i), self.dt_att)
+                versions[i] = fw.params_version
+            fw.set_shaft_power_w(shaft_power_w[i])
+            out = fw.step(now, snaps[i], dt_att)
             for ev in out.events:
                 self.endpoints[i].send_statustext(ev.severity, ev.text, now)
                 self.log.event(now, i, "statustext", ev.text, severity=int(ev.severity))
@@ -275,13 +303,16 @@ class Sitl:
         for ep, snap in zip(self.endpoints, self._telemetry_of, strict=True):
             ep.publish(self.now_s, snap, flush)
         if self.log.state_due(self.now_s):
-            self.log.state(
+            # taken now, written after the tick's telemetry in lockstep (run), else at once
+            self.log.take_state(
                 self.now_s,
                 self.world.state,
                 self.world.pwm_us,
                 [fw.armed for fw in self.firmwares],
-                [fw.heartbeat().mode_name for fw in self.firmwares],
+                [fw.mode.name for fw in self.firmwares],  # heartbeat().mode_name
             )
+            if not self._lockstep:
+                self.log.write_taken()
 
     def _report_contact(self, kind: str, a: int, b: int, dist: float) -> None:
         self.summary.contacts += 1
@@ -309,22 +340,35 @@ class Sitl:
         out, nothing paces the world.)
 
         This is where lockstep reads the sockets (``frame`` does not): once on entry,
-        for everybody, participants or not, then whenever data arrives until the answers
-        are in.
+        for everybody, participants or not (every endpoint with data is polled, every
+        other one flushed: what its poll would do), then whenever data arrives until
+        the answers are in.
         """
-        owner, socks = self._owner, self._socks
+        owner, socks, endpoints = self._owner, self._socks, self.endpoints
+        # every endpoint's poll, for those with nothing to read only its flush: one select
+        # instead of N reads that find nothing (the lockstep usual: answers come later)
+        with_data = dict.fromkeys(owner[s.fileno()] for s in select.select(socks, [], [], 0.0)[0])
         for ep in self.endpoints:
-            ep.poll(self.now_s)
+            if ep in with_data:
+                ep.poll(self.now_s)
+            else:
+                ep.flush()
+        now_ms = round(self.now_s * 1000.0)  # _answered's threshold
         while True:
             for i in list(self.dropped):
                 stamp = self.endpoints[i].last_setpoint_time_boot_ms
                 if stamp is not None and stamp > self._drop_stamp.get(i, -1):
                     self.dropped.discard(i)
                     self.log.event(self.now_s, i, "lockstep", "rejoined lockstep")
+            dropped = self.dropped
             waiting = [
                 i
                 for i in sorted(self.participants)
-                if i not in self.dropped and not self._answered(i)
+                if i not in dropped
+                and not (
+                    (stamp := endpoints[i].last_setpoint_time_boot_ms) is not None
+                    and stamp >= now_ms
+                )
             ]
             if not waiting:
                 return
@@ -367,6 +411,7 @@ class Sitl:
                         self.frame()
                     for ep in self.endpoints:
                         ep.flush()  # the tick's telemetry, one datagram per link
+                    self.log.write_taken()  # while the participants compute their answers
                     self._wait_for_answers(time.monotonic() + clock.lockstep_timeout_s)
                 else:
                     self.frame()

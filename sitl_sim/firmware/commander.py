@@ -80,6 +80,8 @@ ALT_REACHED_M = 0.3
 HOME_REACHED_M = 0.5
 """RTL return done when within this horizontal distance of home [m]"""
 STATUSTEXT_MAX = 50
+_ACCEPTED = SetpointVerdict(True)
+"""the verdict of every accepted set-point (immutable, so one for all)"""
 
 
 class VehicleFirmware:
@@ -173,6 +175,8 @@ class VehicleFirmware:
         self._now_s = 0.0
 
         self._events: list[StatusText] = []
+        self._last_output = FirmwareOutput(None)
+        """the last event-free ``step`` output (reused while its set-point is the same)"""
         self._last_warn_s = -math.inf
         self._last_thrust_norm = 0.0
         self._rotor_speed_rad_s: np.ndarray | None = None
@@ -250,27 +254,39 @@ class VehicleFirmware:
         self._last_target = msg
         self._last_target_time_s = now_s
         self._target_times.append(now_s)
-        return SetpointVerdict(True)
+        return _ACCEPTED
 
     def step(self, now_s: float, state: VehicleSnapshot, dt_s: float) -> FirmwareOutput:
-        """Advance failsafes, auto modes, land detection, auto-disarm; pick the set-point."""
+        """Advance failsafes, auto modes, land detection, auto-disarm; pick the set-point.
+
+        Runs per vehicle and frame: each check that has nothing to do in the usual state
+        (flying, no failsafe) is skipped by its own first test, done here.
+        """
         self._now_s = now_s
         self._snap = state
-        self._refresh_params()
+        if self._cache_version != self.params.version:
+            self._refresh_params()
         self._update_battery(dt_s)
         self._update_land_detector(now_s, state, dt_s)
         if self._px4:
-            self._check_offboard_loss(now_s)
-            self._check_failsafe_action(now_s)
+            if self._mode.behaviour == Behaviour.OFFBOARD:
+                self._check_offboard_loss(now_s)
+            if self._failsafe:
+                self._check_failsafe_action(now_s)
         else:
             self._check_guided_timeout(now_s)
-        self._auto_disarm(now_s)
-        sp = self._setpoint(now_s, state, dt_s) if self._armed else None
+        if self._landed and self._armed:
+            self._auto_disarm(now_s)
+        armed = self._armed
+        sp = self._setpoint(now_s, state, dt_s) if armed else None
         self._last_thrust_norm = 0.0 if sp is None else float(sp.thrust_norm)
-        events: tuple[StatusText, ...] = ()
         if self._events:
             events, self._events = tuple(self._events), []
-        return FirmwareOutput(sp, events)
+            return FirmwareOutput(sp, events)
+        out = self._last_output
+        if out.setpoint is not sp or out.events:
+            out = self._last_output = FirmwareOutput(sp)
+        return out  # immutable: the same object while the set-point is
 
     def heartbeat(self) -> HeartbeatFields:
         """HEARTBEAT fields for the current state (checklist 1.2, 6.1)."""
@@ -384,6 +400,14 @@ class VehicleFirmware:
         the battery uses the rotor speeds implied by the commanded thrust.
         """
         self._rotor_speed_rad_s = np.array(rotor_speed_rad_s, dtype=float)
+        self._shaft_power_w = shaft_power_w
+
+    def set_shaft_power_w(self, shaft_power_w: float) -> None:
+        """The rotors' :func:`rotor_shaft_power_w` [W] for the battery (call before ``step``).
+
+        :meth:`set_rotor_speeds` with the power given, without the speeds (which the
+        battery reads only when no power is given): the server's per-frame call.
+        """
         self._shaft_power_w = shaft_power_w
 
     def estimator_ready(self, now_s: float) -> bool:
