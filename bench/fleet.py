@@ -21,7 +21,7 @@ Prints (issue 7, item 5):
 After every run it also prints the CPU time per simulated second of the SITL and of the
 median companion (user + system, from /proc), which says where a run's time goes.
 
-    .venv/bin/python bench/fleet.py [--repeats 3] [--max-vehicles 50] [--quick]
+    .venv/bin/python bench/fleet.py [--repeats 3] [--max-vehicles 50] [--quick] [--sizes 24,28]
 """
 
 from __future__ import annotations
@@ -187,6 +187,13 @@ def main() -> int:
     ap.add_argument("--max-vehicles", type=int, default=50)
     ap.add_argument("--quick", action="store_true", help="one repeat, fleet sizes 3, 8 only")
     ap.add_argument("--part", choices=["a", "b", "all"], default="all", help="(a), (b) or both")
+    ap.add_argument(
+        "--sizes",
+        type=lambda v: [int(x) for x in v.split(",")],
+        default=None,
+        metavar="N,N,...",
+        help="(b)'s fleet sizes (default 3, 5, 8, ... 50)",
+    )
     args = ap.parse_args()
     print(f"machine: {machine_line()}")
     rss_peaks: list[int] = []
@@ -197,6 +204,7 @@ def main() -> int:
         if args.part in ("b", "all"):
             sizes = [3, 8] if args.quick else [n for n in (3, 5, 8, 12, 16, 20, 24, 32, 40, 50)
                                                if n <= args.max_vehicles]  # fmt: skip
+            sizes = args.sizes or sizes
             rss_peaks += part_b(tmpd, sizes)
     peaks = sorted(rss_peaks)
     if peaks:
