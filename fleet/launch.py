@@ -26,6 +26,7 @@ import re
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -44,6 +45,15 @@ _PHASE_LINE = re.compile(r"phase (\w+)")
 _POS_LINE = re.compile(r"(\w+): pos \(([-\d.]+), ([-\d.]+), ([-\d.]+)\) m")
 
 
+MEMBER_NICE = 5
+"""With a wall clock (real time, speed-up), companions run this much nicer than the SITL:
+the world keeps time first. On 2 cores a large fleet's companions all wake at each tick
+and, at equal priority, delay the SITL's frames (28 vehicles: the SITL fell to x0.96;
+x1.00 with this). A late companion is what a slow companion computer does, and the troop
+copes with it; a world that falls behind the wall clock is not physical. Lockstep does
+not need it: there the SITL and the companions take turns."""
+
+
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child
     try:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
@@ -51,6 +61,16 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child
     except OSError:
         pass
     os.setpgrp()  # Ctrl-C in the terminal reaches the launcher only; it decides
+
+
+def _member_preexec(nice: int) -> Callable[[], None]:
+    def preexec() -> None:  # pragma: no cover - runs in the child
+        _die_with_parent()
+        if nice:
+            with contextlib.suppress(OSError):
+                os.nice(nice)
+
+    return preexec
 
 
 @dataclass
@@ -87,11 +107,12 @@ class Child:
         return self.proc.returncode
 
 
-def start_child(name: str, cmd: list[str], out_path: Path, cwd: Path) -> Child:
-    """Start ``cmd`` with stdout+stderr to ``out_path`` (dies with the launcher)."""
+def start_child(name: str, cmd: list[str], out_path: Path, cwd: Path, nice: int = 0) -> Child:
+    """Start ``cmd`` with stdout+stderr to ``out_path`` (dies with the launcher), ``nice``
+    steps below the launcher's priority."""
     fh = out_path.open("wb")
     proc = subprocess.Popen(cmd, cwd=cwd, stdout=fh, stderr=subprocess.STDOUT,
-                            preexec_fn=_die_with_parent)  # fmt: skip
+                            preexec_fn=_member_preexec(nice))  # fmt: skip
     return Child(name, proc, out_path, fh)
 
 
@@ -164,8 +185,9 @@ def run_fleet(plan: RunPlan, timeout_s: float, progress_s: float = 2.0,
             if time.monotonic() > deadline:
                 raise RuntimeError("sitl-sim did not bind its ports within 60 s")
             time.sleep(0.05)
+        nice = 0 if plan.clock.kind == "lockstep" else MEMBER_NICE
         for i, cmd in enumerate(plan.member_cmds):
-            members.append(start_child(f"member{i}", cmd, out / f"member{i}.out", cwd))
+            members.append(start_child(f"member{i}", cmd, out / f"member{i}.out", cwd, nice))
         next_progress = time.monotonic() + progress_s
         while True:
             time.sleep(0.1)

@@ -137,3 +137,19 @@ def test_a_lease_is_exclusive_across_processes() -> None:
         lease.release()
     code_free = code.replace("is None else 1", "is not None else 1")
     assert subprocess.run([sys.executable, "-c", code_free], timeout=60).returncode == 0
+
+
+def test_companions_start_nicer_than_the_world(tmp_path: Path) -> None:
+    from fleet.launch import MEMBER_NICE, start_child
+
+    cmd = [sys.executable, "-c", "import os; print(os.nice(0))"]
+    plain = start_child("sitl", cmd, tmp_path / "a.out", tmp_path)
+    nicer = start_child("member0", cmd, tmp_path / "b.out", tmp_path, MEMBER_NICE)
+    try:
+        assert plain.proc.wait(timeout=60) == 0 and nicer.proc.wait(timeout=60) == 0
+    finally:
+        plain.stop()
+        nicer.stop()
+    base, low = (int((tmp_path / f).read_text()) for f in ("a.out", "b.out"))
+    assert base == os.nice(0)
+    assert low == min(base + MEMBER_NICE, 19)
