@@ -50,7 +50,11 @@ _MIN_HEADER = 3
 """Bytes needed to know a packet's length: magic, len, incompat flags (as pymavlink)."""
 
 
-_REVERSED_BITS = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+REVERSED_BITS = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+"""Each byte with its bits reversed, for ``bytes.translate``: the X.25 CRC is ``crc_hqx``
+of the reversed bytes (:func:`x25_crc`). The fast paths that chain ``crc_hqx`` over parts
+of a frame (SITL telemetry, swarm link) share this one table."""
+_REVERSED_BITS = REVERSED_BITS
 
 
 def x25_crc(data: bytes | bytearray | memoryview) -> int:

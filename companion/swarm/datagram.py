@@ -38,10 +38,8 @@ from uavcore.mavlink_frames import (
     MAGIC_V2,
     SIGNATURE_LEN,
 )
+from uavcore.mavlink_frames import REVERSED_BITS as _REVERSED_BITS
 
-_REVERSED_BITS = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
-"""Each byte with its bits in reverse order: MAVLink's X.25 CRC is ``crc_hqx`` of the
-bit-reversed bytes (see :func:`uavcore.mavlink_frames.x25_crc`)."""
 _HEADER = struct.Struct("<7BHB")
 """magic, len, incompat flags, compat flags, seq, sysid, compid, msgid (low 16, high 8)."""
 _ZEROS = bytes(64)

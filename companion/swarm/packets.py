@@ -28,6 +28,7 @@ from typing import Any, NamedTuple
 
 from uavcore.mavlink_frames import CRC_LEN, IFLAG_SIGNED, MAGIC_V2, SIGNATURE_LEN, x25_crc
 from uavcore.mavlink_frames import HEADER_LEN_V2 as HEADER_LEN
+from uavcore.mavlink_frames import REVERSED_BITS as _REVERSED_BITS
 
 _HEADER = struct.Struct("<7BHB")
 _CRC = struct.Struct("<H")
@@ -89,8 +90,6 @@ NAME_FIELD = 2
 """Index of ``name`` in the NAMED_VALUE_* fields."""
 _NAMED_IDS = frozenset({NAMED_VALUE_FLOAT.msgid, NAMED_VALUE_INT.msgid})
 _CRC_EXTRA = {s.msgid: bytes((s.crc_extra,)) for s in STATE_SPECS.values()}
-_REVERSED_BITS = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
-"""Each byte with its bits reversed: the X.25 CRC is ``crc_hqx`` of reversed bytes."""
 _HEADER_TAIL = {
     s.msgid: (s.msgid & 0xFFFF, s.msgid >> 16, bytes((_REVERSED_BITS[s.crc_extra],)))
     for s in STATE_SPECS.values()

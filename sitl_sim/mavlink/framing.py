@@ -31,6 +31,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from uavcore.mavlink_frames import REVERSED_BITS as _REVERSED_BITS
 from uavcore.mavlink_frames import x25_crc
 
 MAGIC_V2 = b"\xfd"
@@ -233,8 +234,6 @@ def payload_of_args(lay: _Layout, args: Sequence[Any]) -> bytes:
 
 # --- frames from parts: the payload's share of the work done once, the seq's per link -------
 
-_REVERSED_BITS = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
-"""each byte with its bits reversed (CRC-16/MCRF4XX is ``crc_hqx`` on reversed bits)"""
 _SEQ_BYTE = tuple(bytes((i,)) for i in range(256))
 _SEQ_BYTE_REVERSED = tuple(bytes((_REVERSED_BITS[i],)) for i in range(256))
 _HEAD = tuple(MAGIC_V2 + bytes((n, 0, 0)) for n in range(256))
