@@ -144,6 +144,10 @@ class Pair:
         self.notes: dict[str, list[str]] = {"fast": [], "ref": []}
         self.fast = self._link(key, tmp / "fast.tlog", self.notes["fast"])
         self.ref = self._link(key, tmp / "ref.tlog", self.notes["ref"])
+        # Each encoder starts signing at the wall clock of its creation; the two were made
+        # tens of microseconds apart. Start them equal, so that the comparison of signing
+        # times after each datagram sees only what the receive paths did to them.
+        self.fast._encoder.mav.signing.timestamp = self.ref._encoder.mav.signing.timestamp
         self.taken = 0
         parse = parse_publish
 
