@@ -49,6 +49,7 @@ from sitl_sim.firmware.api import (
     Severity,
 )
 from sitl_sim.mavlink.counters import Count
+from sitl_sim.mavlink.receive import set_attitude_target_thrust_body
 from sitl_sim.mavlink.streams import STREAMABLE, ap_group_members
 from sitl_sim.mavlink.telemetry import MAV_COMP_ID_AUTOPILOT1
 
@@ -105,9 +106,15 @@ _NO_THRUST_BODY = (0.0, 0.0, 0.0)
 
 
 def _thrust_body(msg: mavlink2.MAVLink_message) -> tuple[float, float, float]:
-    """SET_ATTITUDE_TARGET.thrust_body (a MAVLink 2 extension; zeros when absent)."""
+    """SET_ATTITUDE_TARGET.thrust_body (a MAVLink 2 extension; zeros when absent).
+
+    A dialect with the field has it on the message; ours does not, so it is read from
+    the frame's bytes (the CRC covers them: CRC_EXTRA does not depend on extensions).
+    """
     tb = getattr(msg, "thrust_body", None)
-    if tb is None or len(tb) != 3:
+    if tb is None:
+        return set_attitude_target_thrust_body(msg.get_msgbuf())
+    if len(tb) != 3:
         return (0.0, 0.0, 0.0)
     return (float(tb[0]), float(tb[1]), float(tb[2]))
 
@@ -356,7 +363,7 @@ class MessageHandlers:
             q=(f[1], f[2], f[3], f[4]),
             body_rates_frd_rad_s=(f[5], f[6], f[7]),
             thrust=f[8],
-            thrust_body=_NO_THRUST_BODY,  # not in this dialect's message: _thrust_body's zeros
+            thrust_body=_NO_THRUST_BODY,  # the fast path takes only payloads without it
         )
         self._attitude_target(target, now_s)
 

@@ -25,6 +25,7 @@ the first trailing NUL. What is not reproduced: pymavlink's parser statistics
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 from typing import Any
 
@@ -174,11 +175,13 @@ def decode_set_attitude_target(data: bytes) -> tuple[Any, ...] | None:
     """The unpacked payload of a datagram that is exactly one clean SET_ATTITUDE_TARGET.
 
     The lockstep set-point, without a message object: for a datagram that is one unsigned
-    MAVLink 2 frame (incompat flags 0) of SET_ATTITUDE_TARGET with a good CRC, the
-    payload's values as ``MAVLink.decode`` unpacks them (zeros for a payload cut short,
-    extra bytes ignored), in wire order: ``(time_boot_ms, q[0..3], body_roll_rate,
-    body_pitch_rate, body_yaw_rate, thrust, target_system, target_component,
-    type_mask)``. Anything else gives None (the caller takes the general path).
+    MAVLink 2 frame (incompat flags 0) of SET_ATTITUDE_TARGET with a good CRC and no
+    bytes beyond the base payload, the payload's values as ``MAVLink.decode`` unpacks them
+    (zeros for a payload cut short), in wire order: ``(time_boot_ms, q[0..3],
+    body_roll_rate, body_pitch_rate, body_yaw_rate, thrust, target_system,
+    target_component, type_mask)``. Anything else gives None (the caller takes the general
+    path); that includes a payload that carries the ``thrust_body`` extension, which this
+    dialect's message lacks (:func:`set_attitude_target_thrust_body` reads it there).
     """
     n = len(data)
     if (
@@ -187,6 +190,7 @@ def decode_set_attitude_target(data: bytes) -> tuple[Any, ...] | None:
         or data[0] != MAGIC_V2
         or data[2] != 0
         or data[1] + _OVERHEAD_V2 != n
+        or data[1] > _SET_ATTITUDE_TARGET.size
         or data[7:10] != _SAT_ID_BYTES
     ):
         return None
@@ -197,6 +201,25 @@ def decode_set_attitude_target(data: bytes) -> tuple[Any, ...] | None:
     short = _SET_ATTITUDE_TARGET.size - len(payload)
     if short > 0:
         payload += bytes(short)
-    elif short < 0:
-        payload = payload[: _SET_ATTITUDE_TARGET.size]
     return _SET_ATTITUDE_TARGET.cls.unpacker.unpack(payload)
+
+
+SAT_BASE_PAYLOAD_LEN = 39
+"""SET_ATTITUDE_TARGET's payload without extensions [bytes] (common.xml)"""
+_THRUST_BODY = struct.Struct("<3f")
+"""the ``thrust_body`` extension, float[3], right after the base payload"""
+
+
+def set_attitude_target_thrust_body(frame: bytes | bytearray) -> tuple[float, float, float]:
+    """SET_ATTITUDE_TARGET's ``thrust_body`` (a MAVLink 2 extension, float[3]) from its frame.
+
+    The pymavlink dialect in use has no such field, so its message drops the bytes; PX4
+    flies them when type_mask has THRUST_BODY_SET. ``frame`` is one complete frame as
+    received (``get_msgbuf()``); a MAVLink 1 frame has no extensions, and a payload cut
+    short (MAVLink 2 trims trailing zeros) reads as zeros, as the protocol says.
+    """
+    if len(frame) < HEADER_LEN_V2 or frame[0] != MAGIC_V2:
+        return (0.0, 0.0, 0.0)
+    payload = bytes(frame[HEADER_LEN_V2 : HEADER_LEN_V2 + frame[1]])
+    ext = payload[SAT_BASE_PAYLOAD_LEN : SAT_BASE_PAYLOAD_LEN + _THRUST_BODY.size]
+    return _THRUST_BODY.unpack(ext + bytes(_THRUST_BODY.size - len(ext)))

@@ -16,7 +16,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl_sim.mavlink import endpoint as endpoint_module
-from sitl_sim.mavlink.receive import decode_set_attitude_target
+from sitl_sim.mavlink.receive import SAT_BASE_PAYLOAD_LEN, decode_set_attitude_target
 from tests.sitl_mavlink.test_receive_equivalence import (
     SYSID,
     Frames,
@@ -63,6 +63,7 @@ def _is_clean_setpoint(data: bytes, items: list[Any], rest: int) -> bool:
         and data[:1] == b"\xfd"
         and data[2] == 0
         and len(items[0].get_msgbuf()) == len(data)
+        and data[1] <= SAT_BASE_PAYLOAD_LEN  # thrust_body bytes: the general path reads them
     )
 
 
@@ -82,7 +83,7 @@ def test_fast_decode_gives_pymavlinks_values_or_defers() -> None:
     assert taken > 3000
 
 
-def test_fast_decode_pads_and_cuts_the_payload_as_pymavlink() -> None:
+def test_fast_decode_pads_the_payload_as_pymavlink_and_defers_extensions() -> None:
     rng = random.Random(3)
     for _ in range(3000):
         n = rng.choice((1, 5, 20, 38, 39, 40, 60, 255, rng.randint(1, 255)))
@@ -90,7 +91,11 @@ def test_fast_decode_pads_and_cuts_the_payload_as_pymavlink() -> None:
         data = _frame(mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, payload, seq=rng.randrange(256))
         fields = decode_set_attitude_target(data)
         (msg,), rest = _parse(data)
-        assert rest == 0 and fields is not None
+        assert rest == 0
+        if n > SAT_BASE_PAYLOAD_LEN:  # the thrust_body extension: not the fast path's
+            assert fields is None
+            continue
+        assert fields is not None
         assert repr(fields) == _as_fields(msg)
         bad = _frame(mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, payload, crc_ok=False)
         assert decode_set_attitude_target(bad) is None
