@@ -23,15 +23,19 @@ Lockstep contract (for our companions; external tools should use realtime or spe
 - A participant answers tick ``T`` by sending, after any commands it has for
   that tick, one SET_ATTITUDE_TARGET with ``time_boot_ms >= T`` (the stamp of
   the newest telemetry it used). The setpoint is its last message of the tick.
-- The SITL drains its sockets and advances to ``T + period_s`` once every
-  participant's newest stamp is ``>= T``. So all messages a client sends for
-  tick ``T`` are handled before the world moves, in the order sent: the same
-  run twice gives the same logs.
-- The SITL reads its sockets only there, between ticks, never while it computes
-  a tick's frames (the participants are waiting for that tick's telemetry then).
-  Anything that does arrive during a tick (from a non-participant, say) is
-  handled at the tick's end, stamped with the tick time ``T + period_s``, in the
-  order received. Realtime and speedup read the sockets every frame.
+- The SITL advances vehicle i to ``T + period_s`` once its participant's newest
+  stamp is ``>= T`` and every other vehicle has reached ``T``: vehicles are never
+  more than one tick apart, and a vehicle whose companion answered early is flown
+  while the others still compute (sitl_sim/lockstep.py). So all messages a client
+  sends for tick ``T`` are handled before its vehicle moves, in the order sent: the
+  same run twice gives the same logs, and the same logs as a world that moves every
+  vehicle at once.
+- The SITL reads its sockets between vehicles' ticks, never while it computes a
+  tick's frames. Anything arriving for a vehicle is handled at that vehicle's time
+  (from a non-participant, say: stamped with the time its vehicle has reached), in
+  the order received. Realtime and speedup read the sockets every frame.
+- A contact (vehicle-vehicle, vehicle-obstacle) is checked on every frame once every
+  vehicle has flown it; its STATUSTEXT goes out with the next tick's telemetry.
 - Participants: every vehicle by default. The world does not start until
   each participant has sent its first setpoint (a companion streams idle
   setpoints from connection on, as PX4's offboard mode requires anyway).

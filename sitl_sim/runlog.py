@@ -29,6 +29,8 @@ _ROW_TAIL = ",".join(["%.6g"] * 13 + ["%.1f"] * 4 + ["%d", "%s"]) + "\r\n"
 """one CSV row after its time column: what ``csv.writer`` makes of the formatted fields"""
 _NEEDS_QUOTES = frozenset(',"\r\n')
 """characters that make ``csv.writer`` quote a field (a mode name with one takes its path)"""
+_EVENT_RANK = {"collision": 0, "lockstep": 1}
+"""where an event kind stands among the events of one time (``RunLog.event``); others 2"""
 _TakenRows = tuple[float, list[list[float]], list[list[float]], list[bool], list[str]]
 """(t_s, state rows' first 13 values, PWM rows, armed, modes) of one ``take_state``"""
 
@@ -45,6 +47,8 @@ class RunLog:
         self._writers: list[Any] = []
         self._taken: list[_TakenRows] = []
         """rows taken by ``take_state``, not written yet"""
+        self._held: list[tuple[float, int, int, int, str]] | None = None
+        """events held back by :meth:`hold_events` (sort key, then the line), or None"""
         if folder is None:
             return
         folder.mkdir(parents=True, exist_ok=True)
@@ -61,10 +65,46 @@ class RunLog:
         if self._events is None:
             return
         rec = {"t_s": round(t_s, 6), "vehicle": vehicle, "kind": kind, "text": text, **extra}
-        self._events.write(json.dumps(rec, sort_keys=True) + "\n")
+        line = json.dumps(rec, sort_keys=True) + "\n"
+        held = self._held
+        if held is None:
+            self._events.write(line)
+            return
+        # the one-step loop's order: a frame's contacts (stamped at its end), then the
+        # lockstep's drop-outs at that tick boundary, then the next frame's firmware
+        # events vehicle by vehicle; within one of those, the order recorded
+        rank = _EVENT_RANK.get(kind, 2)
+        held.append((t_s, rank, (vehicle or 0) if rank == 2 else 0, len(held), line))
+
+    def hold_events(self) -> None:
+        """From now on keep events back until :meth:`release_events` (the pipelined
+        lockstep steps the vehicles of one tick in an order that depends on wall time)."""
+        if self._held is None:
+            self._held = []
+
+    def release_events(self) -> None:
+        """Write the events held back, in the order the one-step loop records them."""
+        held = self._held
+        if not held or self._events is None:
+            return
+        held.sort()
+        self._events.write("".join(h[-1] for h in held))
+        held.clear()
 
     def state_due(self, t_s: float) -> bool:
         return self.folder is not None and t_s + 1e-9 >= self._next_state_s
+
+    def plan_state_rows(self, times_s: list[float]) -> list[bool]:
+        """Which of these frame times (ascending) the one-step loop would take a row at
+        (``state_due``, then ``take_state``, frame by frame): advances the schedule as
+        those calls would. The rows are then given with :meth:`add_rows`."""
+        due = []
+        for t_s in times_s:
+            d = self.state_due(t_s)
+            if d:
+                self._advance_schedule(t_s)
+            due.append(d)
+        return due
 
     def state(
         self, t_s: float, state: np.ndarray, pwm_us: np.ndarray, armed: list[bool], modes: list[str]
@@ -83,13 +123,29 @@ class RunLog:
         """
         if not self._writers:
             return
-        self._next_state_s = (
-            math.floor(t_s / self.state_period_s + 1e-9) + 1
-        ) * self.state_period_s
+        self._advance_schedule(t_s)
         n = len(self._writers)
         self._taken.append(
             (t_s, state[:n, :13].tolist(), pwm_us[:n].tolist(), list(armed), list(modes))
         )
+
+    def add_rows(
+        self,
+        t_s: float,
+        xs: list[list[float]],
+        pwms: list[list[float]],
+        armed: list[bool],
+        modes: list[str],
+    ) -> None:
+        """Rows planned by :meth:`plan_state_rows`, one per vehicle: each one's first 13
+        state values, its PWM [us], armed, mode; written at the next :meth:`write_taken`."""
+        if self._writers:
+            self._taken.append((t_s, xs, pwms, armed, modes))
+
+    def _advance_schedule(self, t_s: float) -> None:
+        self._next_state_s = (
+            math.floor(t_s / self.state_period_s + 1e-9) + 1
+        ) * self.state_period_s
 
     def write_taken(self) -> None:
         """Write the rows taken by :meth:`take_state` since the last call, in order."""
@@ -113,6 +169,7 @@ class RunLog:
         taken.clear()
 
     def close(self) -> None:
+        self.release_events()
         self.write_taken()
         if self._events is not None:
             self._events.close()

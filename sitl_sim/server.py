@@ -13,7 +13,8 @@ read top to bottom like ArduPilot's ``SIM_Multicopter::update``:
 6. every endpoint publishes the telemetry that is due at the new time.
 
 The clock (sitl_sim/clock.py) then paces the loop: sleep to wall time (realtime,
-speedup), or, in lockstep, wait at each tick until every participant answered.
+speedup). Lockstep runs the same steps vehicle by vehicle instead, each vehicle as soon
+as its own companion has answered (sitl_sim/lockstep.py).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from sitl_sim.firmware.battery import fleet_rotor_shaft_power_w
 from sitl_sim.firmware.commander import VehicleFirmware
 from sitl_sim.firmware.fleet_attitude import FleetAttitude
 from sitl_sim.firmware.params import ParamStore
+from sitl_sim.lockstep import Pipeline
 from sitl_sim.mavlink.endpoint import PortPlan, VehicleEndpoint, check_fleet_ports
 from sitl_sim.mavlink.telemetry import TelemetrySnapshot
 from sitl_sim.physics import layout as L
@@ -215,6 +217,8 @@ class Sitl:
         self.participants = (
             set(range(cfg.n)) if cfg.lockstep_vehicles is None else set(cfg.lockstep_vehicles)
         )
+        self.pipeline: Pipeline | None = None
+        """the lockstep loop, once :meth:`run` has started it (sitl_sim/lockstep.py)"""
         self.dropped: set[int] = set()
         self._drop_stamp: dict[int, int] = {}
         for ep in self.endpoints:  # an at-rest picture at t = 0 (heartbeat first)
@@ -248,7 +252,8 @@ class Sitl:
             for i in range(len(ground))
         ]
 
-    def _telemetry(self, i: int) -> TelemetrySnapshot:
+    def _telemetry(self, i: int, t_s: float | None = None) -> TelemetrySnapshot:
+        """Vehicle i's telemetry snapshot, stamped ``t_s`` [s] (default: the world time)."""
         x = self.world.state[i].copy()  # one private copy; the fields are views of it
         pwm = self.world.pwm_us[i].copy()
         pwm_min_us, pwm_range_us = self._pwm_min_us[i], self._pwm_range_us[i]
@@ -256,7 +261,7 @@ class Sitl:
         np.maximum(norm, _ZEROS_4, out=norm)  # np.clip, without its overhead
         np.minimum(norm, _ONES_4, out=norm)
         return TelemetrySnapshot(
-            time_s=self.now_s,
+            time_s=self.now_s if t_s is None else t_s,
             pos_ned_m=x[L.POS] - self.home_offset_ned_m[i],
             vel_ned_m_s=x[L.VEL],
             q_frd_to_ned=x[L.QUAT],
@@ -314,7 +319,11 @@ class Sitl:
             if not self._lockstep:
                 self.log.write_taken()
 
-    def _report_contact(self, kind: str, a: int, b: int, dist: float) -> None:
+    def _report_contact(
+        self, kind: str, a: int, b: int, dist: float, pending: list[list[str]] | None = None
+    ) -> None:
+        """Count and log a contact that started now (``now_s``) and tell the vehicles:
+        at once, or, given ``pending`` (per vehicle), at their next step (pipelined)."""
         self.summary.contacts += 1
         if kind == "vehicle":
             texts = {a: f"Collision with vehicle {b + 1}", b: f"Collision with vehicle {a + 1}"}
@@ -322,7 +331,10 @@ class Sitl:
             name = self.cfg.obstacles[b].name or f"obstacle {b}"
             texts = {a: f"Collision with {name}"}
         for i, text in texts.items():
-            self.endpoints[i].send_statustext(Severity.CRITICAL, text, self.now_s)
+            if pending is None:
+                self.endpoints[i].send_statustext(Severity.CRITICAL, text, self.now_s)
+            else:
+                pending[i].append(text)
         self.log.event(self.now_s, a, "collision", texts[a], other=b, with_=kind, distance_m=dist)
 
     # --- lockstep --------------------------------------------------------------------------
@@ -401,26 +413,21 @@ class Sitl:
         next_progress = wall0 + progress_period_s
         frames_per_tick = max(1, round(clock.lockstep_period_s * self.rates.attitude_hz))
         pacer = Pacer(clock.factor)
-        if lockstep:
-            self._wait_for_answers(time.monotonic() + clock.lockstep_start_timeout_s)
         pacer.restart(self.now_s)
         try:
-            while self.cfg.duration_s is None or self.now_s < self.cfg.duration_s - 1e-9:
-                if lockstep:
-                    for _ in range(frames_per_tick):
-                        self.frame()
-                    for ep in self.endpoints:
-                        ep.flush()  # the tick's telemetry, one datagram per link
-                    self.log.write_taken()  # while the participants compute their answers
-                    self._wait_for_answers(time.monotonic() + clock.lockstep_timeout_s)
-                else:
+            if lockstep:
+                self._wait_for_answers(time.monotonic() + clock.lockstep_start_timeout_s)
+                self.pipeline = Pipeline(self, frames_per_tick)
+                self.pipeline.run(clock.lockstep_timeout_s, progress, progress_period_s, wall0)
+            else:
+                while self.cfg.duration_s is None or self.now_s < self.cfg.duration_s - 1e-9:
                     self.frame()
                     pacer.wait_until(self.now_s)
-                if progress is not None and time.monotonic() >= next_progress:
-                    next_progress += progress_period_s
-                    self.summary.sim_time_s = self.now_s
-                    self.summary.wall_time_s = time.monotonic() - wall0
-                    progress(self)
+                    if progress is not None and time.monotonic() >= next_progress:
+                        next_progress += progress_period_s
+                        self.summary.sim_time_s = self.now_s
+                        self.summary.wall_time_s = time.monotonic() - wall0
+                        progress(self)
             self.summary.reason = "duration reached"
         finally:
             self.summary.sim_time_s = self.now_s

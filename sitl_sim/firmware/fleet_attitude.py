@@ -78,8 +78,10 @@ def fleet_attitude_kernel(
     dt_s: float,
     pwm_us: np.ndarray,
     deferred: np.ndarray,
+    rows: np.ndarray,
 ) -> int:
-    """One inner-loop step of every vehicle (see the module doc); arrays indexed by vehicle.
+    """One inner-loop step of the vehicles ``rows`` (see the module doc); arrays indexed by
+    vehicle.
 
     ``kind`` (N,) KIND_*; ``state`` (N, STATE_SIZE) world state; ``q_sp`` (N, 4),
     ``rates_ff`` (N, 3) [rad/s], ``rates_sp`` (N, 3) [rad/s], ``thrust_norm`` (N,) [0..1]
@@ -88,12 +90,15 @@ def fleet_attitude_kernel(
     (N, 3) [N m], ``ilim`` (N, 3) [rad s], ``max_thrust_n`` (N,) [N], ``mix`` (N,
     MIX_PARAMS_SIZE) the constants; ``pwm_us`` (N, 4) [us] the output. ``deferred`` (N,)
     is set True for vehicles left to the reference path (bad measurement), whose memory
-    and PWM this call leaves unchanged; returns how many there are.
+    and PWM this call leaves unchanged; returns how many there are. ``rows`` (M,) int64:
+    the vehicles to step, each vehicle's arithmetic the same whichever others are in it;
+    the other vehicles' entries are left as they are.
     """
     out = np.empty((7, 3))
     zero3 = np.zeros(3)
     n_deferred = 0
-    for i in range(kind.shape[0]):
+    for r in range(rows.shape[0]):
+        i = rows[r]
         deferred[i] = False
         if kind[i] == KIND_OFF:
             integral[i, :] = 0.0
@@ -162,6 +167,8 @@ class FleetAttitude:
         """controller memory: mode per vehicle (index into MODES)"""
         self.pwm_us = np.empty((n, 4))
         self._deferred = np.zeros(n, dtype=np.bool_)
+        self.all_rows = np.arange(n, dtype=np.int64)
+        """every vehicle's index: :meth:`step`'s default ``rows``"""
         self._setpoints: list[att.AttitudeSetpoint | att.RateSetpoint | None] = [None] * n
 
     def set_params(self, i: int, params: att.AttitudeParams) -> None:
@@ -192,18 +199,21 @@ class FleetAttitude:
             self.rates_sp[i] = sp.rates_frd_rad_s
             self.thrust_norm[i] = sp.thrust_norm
 
-    def step(self, state: np.ndarray, dt_s: float) -> np.ndarray:
+    def step(self, state: np.ndarray, dt_s: float, rows: np.ndarray | None = None) -> np.ndarray:
         """One inner-loop step for the world state (N, STATE_SIZE); returns PWM (N, 4) [us].
 
-        The returned array is reused by the next call.
+        ``rows`` (int64 indices) steps only those vehicles (default: all); the others'
+        memory and PWM rows stay as they are. The returned array is reused by the next call.
         """
+        if rows is None:
+            rows = self.all_rows
         n_deferred = fleet_attitude_kernel(
             self.kind, state, self.q_sp, self.rates_ff, self.rates_sp, self.thrust_norm,
             self.integral, self.mode, self.gains, self.inertia, self.mlim, self.ilim,
-            self.max_thrust_n, self.mix, float(dt_s), self.pwm_us, self._deferred,
+            self.max_thrust_n, self.mix, float(dt_s), self.pwm_us, self._deferred, rows,
         )  # fmt: skip
         if n_deferred:
-            for i in np.flatnonzero(self._deferred).tolist():
+            for i in rows[self._deferred[rows]].tolist():
                 self._reference_step(i, state[i], dt_s)
         return self.pwm_us
 

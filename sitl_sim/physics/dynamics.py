@@ -217,8 +217,9 @@ def rk4_steps(
     n_steps: int,
     ground_down_m: float,
     impact_speed: np.ndarray,
+    rows: np.ndarray,
 ) -> None:
-    """Advance every vehicle ``n_steps`` RK4 steps of ``dt_s`` in place.
+    """Advance the vehicles ``rows`` by ``n_steps`` RK4 steps of ``dt_s`` in place.
 
     Args:
         state: (N, STATE_SIZE) in/out.
@@ -229,8 +230,9 @@ def rk4_steps(
         n_steps: number of steps.
         ground_down_m: ground plane height as a down coordinate [m].
         impact_speed: (N,) out: the largest touchdown speed seen in this call [m/s].
+        rows: (M,) int64, the vehicles to advance (each one's arithmetic does not depend
+            on the others; the rest of the arrays is left as it is).
     """
-    n = state.shape[0]
     k1 = np.empty(STATE_SIZE)
     k2 = np.empty(STATE_SIZE)
     k3 = np.empty(STATE_SIZE)
@@ -239,7 +241,8 @@ def rk4_steps(
     cmd = np.empty(4)
     half = 0.5 * dt_s
     sixth = dt_s / 6.0
-    for v in range(n):
+    for r in range(rows.shape[0]):
+        v = rows[r]
         x = state[v]
         p = params[v]
         wind = wind_ned[v]

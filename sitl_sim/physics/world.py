@@ -92,6 +92,7 @@ class World:
         self.pwm_us = np.tile(self.params[:, [L.P_PWM_MIN]], (1, 4))
         self.impact_speed_m_s = np.zeros(n)
         self._wind_rows = np.zeros((n, 3))
+        self._all_rows = np.arange(n, dtype=np.int64)
         self._steady_wind: Wind | None = None
         """the gust-free wind whose (constant) velocity ``_wind_rows`` holds, if any"""
 
@@ -112,9 +113,29 @@ class World:
 
     def step(self, n_steps: int = 1) -> None:
         """Advance the world by ``n_steps`` integration steps with the current PWM."""
+        self._integrate(self._all_rows, self.time_s, n_steps)
+        self.steps += n_steps
+        self.time_s = self.steps * self.dt_s
+
+    def step_rows(self, rows: np.ndarray, at_steps: int, n_steps: int) -> None:
+        """Advance only the vehicles ``rows`` (int64 indices), all of them at integration
+        step ``at_steps``, by ``n_steps`` steps with the current PWM.
+
+        The world clock (``steps``, ``time_s``) is left to the caller, who keeps each
+        vehicle's own (the SITL's pipelined lockstep, sitl_sim/server.py). A vehicle gets
+        the same bits as from :meth:`step` at the same time.
+        """
+        self._integrate(rows, at_steps * self.dt_s, n_steps)
+
+    def set_clock(self, steps: int) -> None:
+        """Set the world clock to ``steps`` integration steps (see :meth:`step_rows`)."""
+        self.steps = int(steps)
+        self.time_s = self.steps * self.dt_s
+
+    def _integrate(self, rows: np.ndarray, time_s: float, n_steps: int) -> None:
         wind = self.wind
         if wind is not self._steady_wind:  # a steady wind's rows stay filled in
-            self._wind_rows[:] = wind.at(self.time_s + 0.5 * n_steps * self.dt_s)
+            self._wind_rows[:] = wind.at(time_s + 0.5 * n_steps * self.dt_s)
             self._steady_wind = None if wind.gusts else wind
         rk4_steps(
             self.state,
@@ -125,9 +146,8 @@ class World:
             int(n_steps),
             self.ground_down_m,
             self.impact_speed_m_s,
+            rows,
         )
-        self.steps += n_steps
-        self.time_s = self.steps * self.dt_s
 
     def vehicle(self, i: int) -> VehicleState:
         """A copy of vehicle i's state."""

@@ -29,7 +29,7 @@ def _reference_set_pwm(w: World, pwm_us: np.ndarray) -> None:
 def _reference_step(w: World, rows: np.ndarray, n_steps: int) -> None:
     rows[:] = w.wind.at(w.time_s + 0.5 * n_steps * w.dt_s)
     rk4_steps(w.state, w.params, w.pwm_us, rows, w.dt_s, int(n_steps), w.ground_down_m,
-              w.impact_speed_m_s)  # fmt: skip
+              w.impact_speed_m_s, np.arange(w.n, dtype=np.int64))  # fmt: skip
     w.steps += n_steps
     w.time_s = w.steps * w.dt_s
 

@@ -1,0 +1,253 @@
+"""Lockstep, pipelined: each vehicle is stepped as soon as its own answer is in.
+
+The one-step loop (``Sitl.frame``, five frames per 20 ms tick for every vehicle, then
+wait for every answer) makes the SITL and the companions take turns: while the SITL
+computes a tick nobody else has work, and while the companions compute their answers
+the SITL waits. Here a vehicle at tick ``T`` whose participant answered ``T`` (or that
+has none: not a participant, or dropped) is flown through the tick's frames and sent
+its telemetry while the other companions may still be computing, so the two sides
+overlap on the cores.
+
+Rules:
+
+- A vehicle may be stepped only while no vehicle is a whole tick behind it (every
+  vehicle is at the world's tick ``T`` or at ``T + 1``). When the last vehicle of tick
+  ``T`` has been flown, the world finishes the tick: contacts are checked frame by frame
+  on the positions recorded, the ground-truth rows are written, and the tick's events
+  are written in the order the one-step loop records them (``RunLog.hold_events``).
+- Each vehicle's messages are handled at its own time, before it moves, as before.
+
+Each vehicle's flight is the one-step loop's, to the bit, and so are its tlog, the
+ground-truth CSVs and events.jsonl (tests/sitl/test_lockstep_pipeline.py): inside the
+SITL vehicles do not act on each other. One thing differs by design: a contact is known
+only once every vehicle has flown the frame, so its STATUSTEXT reaches the vehicles with
+the next tick's telemetry instead of this one's.
+
+Letting vehicles run further ahead (up to the swarm's publish period) measured no faster
+with 3 or 28 vehicles (bench/README.md), so one tick it is.
+"""
+
+from __future__ import annotations
+
+import select
+import time
+from collections.abc import Callable
+from functools import partial
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sitl_sim.firmware.api import Severity, VehicleSnapshot
+from sitl_sim.firmware.battery import fleet_rotor_shaft_power_w
+from sitl_sim.physics import layout as L
+
+if TYPE_CHECKING:
+    from sitl_sim.server import Sitl
+
+
+class Pipeline:
+    """The pipelined lockstep loop of one :class:`~sitl_sim.server.Sitl` (module doc).
+
+    Build it once the world has started (every participant answered tick 0), then
+    :meth:`run`.
+    """
+
+    def __init__(self, sitl: Sitl, frames_per_tick: int) -> None:
+        self.sitl = sitl
+        self.frames = frames_per_tick
+        n = sitl.cfg.n
+        self.n = n
+        self.ppa = sitl.rates.physics_per_attitude
+        self.dt_s = sitl.world.dt_s
+        self.tick_steps = frames_per_tick * self.ppa
+        self.base_steps = sitl.world.steps
+        """the world's integration steps at tick 0 of the pipeline"""
+        self.ticks = [0] * n
+        """ticks each vehicle has flown"""
+        self.world_tick = 0
+        """ticks every vehicle has flown (the world's clock)"""
+        self._pos = np.empty((frames_per_tick, n, 3))
+        """each frame's positions this tick, for the contact checks [m]"""
+        self._pending: list[list[str]] = [[] for _ in range(n)]
+        """contact STATUSTEXTs for each vehicle's next step"""
+        self._due: list[bool] = []
+        self._rows: dict[int, tuple[list, list, list, list]] = {}
+        """the ground-truth rows due this tick, by frame: each vehicle's state values,
+        PWM, armed, mode as it flies the frame"""
+        self.split_ticks = 0
+        """ticks the vehicles flew in more than one group (the overlap happened)"""
+        self._groups_this_tick = 0
+        self._plan_tick()
+        sitl.log.hold_events()
+
+    def _time_s(self, i: int) -> float:
+        return (self.base_steps + self.ticks[i] * self.tick_steps) * self.dt_s
+
+    def _plan_tick(self) -> None:
+        """The ground-truth rows due in the world's current tick (one run of frames)."""
+        s0 = self.base_steps + self.world_tick * self.tick_steps
+        times = [(s0 + (f + 1) * self.ppa) * self.dt_s for f in range(self.frames)]
+        self._due = self.sitl.log.plan_state_rows(times)
+        n = self.n
+        self._rows = {
+            f: ([[]] * n, [[]] * n, [False] * n, [""] * n) for f, d in enumerate(self._due) if d
+        }
+
+    # --- stepping ----------------------------------------------------------------------
+
+    def step_group(self, group: list[int]) -> None:
+        """Fly the vehicles ``group`` (all at the world's tick) through one tick."""
+        sitl = self.sitl
+        world, attitude, endpoints, firmwares = (
+            sitl.world, sitl.attitude, sitl.endpoints, sitl.firmwares)  # fmt: skip
+        rows = np.array(group, dtype=np.int64)
+        state = world.state
+        ppa, dt_s, dt_att = self.ppa, self.dt_s, sitl.dt_att
+        s0 = self.base_steps + self.world_tick * self.tick_steps
+        for i in group:  # contacts of the last tick: with this tick's telemetry
+            for text in self._pending[i]:
+                endpoints[i].send_statustext(Severity.CRITICAL, text, s0 * dt_s)
+            self._pending[i].clear()
+        home = sitl.home_offset_ned_m[rows]
+        drag = sitl._drag_n_m_s2[rows]
+        ground_m = world.ground_down_m - 1e-6
+        versions = sitl._params_version
+        for f in range(self.frames):
+            at = s0 + f * ppa
+            now = at * dt_s
+            x = state[rows]  # one private copy; the snapshots' fields are views of it
+            shaft_power_w = fleet_rotor_shaft_power_w(drag, x[:, L.ROTOR]).tolist()
+            pos = x[:, L.POS] - home
+            vel, quat, rates = x[:, L.VEL], x[:, L.QUAT], x[:, L.RATES]
+            ground = [d >= ground_m for d in x[:, 2].tolist()]
+            for k, i in enumerate(group):
+                fw = firmwares[i]
+                if fw.params_version != versions[i]:
+                    attitude.set_params(i, fw.attitude_params())
+                    versions[i] = fw.params_version
+                fw.set_shaft_power_w(shaft_power_w[k])
+                snap = VehicleSnapshot.of(pos[k], vel[k], quat[k], rates[k], ground[k])
+                out = fw.step(now, snap, dt_att)
+                for ev in out.events:
+                    endpoints[i].send_statustext(ev.severity, ev.text, now)
+                    sitl.log.event(now, i, "statustext", ev.text, severity=int(ev.severity))
+                attitude.set_setpoint(i, out.setpoint)
+            world.set_pwm(attitude.step(state, dt_att, rows))
+            world.step_rows(rows, at, ppa)
+            t = (at + ppa) * dt_s
+            self._pos[f, rows] = state[rows, L.POS]
+            for i in group:
+                endpoints[i].publish(t, partial(sitl._telemetry, i, t), False)
+            taken = self._rows.get(f)
+            if taken is not None:
+                xs, pwms, armed, modes = taken
+                for i in group:
+                    xs[i] = state[i, :13].tolist()
+                    pwms[i] = world.pwm_us[i].tolist()
+                    armed[i] = firmwares[i].armed
+                    modes[i] = firmwares[i].mode.name  # heartbeat().mode_name
+        for i in group:
+            endpoints[i].flush()  # the tick's telemetry, one datagram per link
+            self.ticks[i] += 1
+        self._groups_this_tick += 1
+
+    def finish_tick(self) -> None:
+        """Every vehicle has flown the world's tick: contacts, rows, events, the clock."""
+        sitl = self.sitl
+        s0 = self.base_steps + self.world_tick * self.tick_steps
+        for f in range(self.frames):
+            sitl.now_s = (s0 + (f + 1) * self.ppa) * self.dt_s  # the frame's end
+            for c in sitl.contacts.update(self._pos[f]):
+                sitl._report_contact(c.kind, c.a, c.b, c.distance_m, self._pending)
+            taken = self._rows.get(f)
+            if taken is not None:
+                sitl.log.add_rows(sitl.now_s, *taken)
+        self.world_tick += 1
+        self.split_ticks += self._groups_this_tick > 1
+        self._groups_this_tick = 0
+        sitl.world.set_clock(s0 + self.tick_steps)
+        sitl.now_s = sitl.world.time_s
+        sitl.summary.frames += self.frames
+        sitl.log.release_events()
+        sitl.log.write_taken()  # while the participants compute their answers
+        self._plan_tick()
+
+    # --- the loop ------------------------------------------------------------------------
+
+    def run(
+        self,
+        timeout_s: float,
+        progress: Callable[[Sitl], None] | None,
+        progress_period_s: float,
+        wall0: float,
+    ) -> None:
+        """Until ``duration_s``: step whoever can go, read the sockets, drop the silent;
+        then, as the one-step loop did, read the answers to the last tick (or drop).
+
+        Args:
+            timeout_s: wall time the world waits for a silent participant [s].
+            progress: called every ``progress_period_s`` of wall time [s], or None.
+            wall0: the run's start, ``time.monotonic()`` [s] (for the summary).
+        """
+        sitl = self.sitl
+        owner, socks, endpoints = sitl._owner, sitl._socks, sitl.endpoints
+        participants, dropped = sitl.participants, sitl.dropped
+        ticks = self.ticks
+        duration_s = sitl.cfg.duration_s
+        last_advance = time.monotonic()
+        next_progress = last_advance + progress_period_s
+        while duration_s is None or sitl.now_s < duration_s - 1e-9:
+            for i in list(dropped):
+                stamp = endpoints[i].last_setpoint_time_boot_ms
+                if stamp is not None and stamp > sitl._drop_stamp.get(i, -1):
+                    dropped.discard(i)
+                    sitl.log.event(sitl.now_s, i, "lockstep", "rejoined lockstep")
+            w = self.world_tick
+            behind = [i for i in range(self.n) if ticks[i] == w]
+            now_ms = round(self._time_s(behind[0]) * 1000.0)
+            group = [
+                i
+                for i in behind
+                if i not in participants
+                or i in dropped
+                or (
+                    (stamp := endpoints[i].last_setpoint_time_boot_ms) is not None
+                    and stamp >= now_ms
+                )
+            ]
+            timeout = 0.0
+            if group:
+                self.step_group(group)
+                if len(group) == len(behind):
+                    self.finish_tick()
+                    last_advance = time.monotonic()
+            else:
+                remaining = last_advance + timeout_s - time.monotonic()
+                if remaining <= 0.0:
+                    self._drop(behind)
+                    last_advance = time.monotonic()
+                timeout = max(0.0, min(remaining, 0.1))
+            ready = select.select(socks, [], [], timeout)[0]
+            # only the endpoints that have data, each at its own vehicle's time
+            for ep in dict.fromkeys(owner[s.fileno()] for s in ready):
+                ep.poll(self._time_s(ep.index))
+            if progress is not None and time.monotonic() >= next_progress:
+                next_progress += progress_period_s
+                sitl.summary.sim_time_s = sitl.now_s
+                sitl.summary.wall_time_s = time.monotonic() - wall0
+                progress(sitl)
+        sitl._wait_for_answers(time.monotonic() + timeout_s)
+
+    def _drop(self, waiting: list[int]) -> None:
+        """The participants among ``waiting`` went silent for the timeout: go on without."""
+        sitl = self.sitl
+        for i in waiting:
+            if i not in sitl.participants or i in sitl.dropped:
+                continue
+            sitl.dropped.add(i)
+            stamp = sitl.endpoints[i].last_setpoint_time_boot_ms
+            sitl._drop_stamp[i] = -1 if stamp is None else stamp
+            sitl.summary.lockstep_dropouts += 1
+            text = "Lockstep: companion silent, continuing without it"
+            sitl.endpoints[i].send_statustext(Severity.WARNING, text, sitl.now_s)
+            sitl.log.event(sitl.now_s, i, "lockstep", text)
