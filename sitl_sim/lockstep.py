@@ -197,11 +197,7 @@ class Pipeline:
         last_advance = time.monotonic()
         next_progress = last_advance + progress_period_s
         while duration_s is None or sitl.now_s < duration_s - 1e-9:
-            for i in list(dropped):
-                stamp = endpoints[i].last_setpoint_time_boot_ms
-                if stamp is not None and stamp > sitl._drop_stamp.get(i, -1):
-                    dropped.discard(i)
-                    sitl.log.event(sitl.now_s, i, "lockstep", "rejoined lockstep")
+            sitl._rejoin_returned()
             w = self.world_tick
             behind = [i for i in range(self.n) if ticks[i] == w]
             now_ms = round(self._time_s(behind[0]) * 1000.0)
@@ -223,8 +219,9 @@ class Pipeline:
                     last_advance = time.monotonic()
             else:
                 remaining = last_advance + timeout_s - time.monotonic()
-                if remaining <= 0.0:
-                    self._drop(behind)
+                if remaining <= 0.0:  # everyone behind is a silent participant
+                    for i in behind:
+                        sitl._drop(i)
                     last_advance = time.monotonic()
                 timeout = max(0.0, min(remaining, 0.1))
             ready = select.select(socks, [], [], timeout)[0]
@@ -237,17 +234,3 @@ class Pipeline:
                 sitl.summary.wall_time_s = time.monotonic() - wall0
                 progress(sitl)
         sitl._wait_for_answers(time.monotonic() + timeout_s)
-
-    def _drop(self, waiting: list[int]) -> None:
-        """The participants among ``waiting`` went silent for the timeout: go on without."""
-        sitl = self.sitl
-        for i in waiting:
-            if i not in sitl.participants or i in sitl.dropped:
-                continue
-            sitl.dropped.add(i)
-            stamp = sitl.endpoints[i].last_setpoint_time_boot_ms
-            sitl._drop_stamp[i] = -1 if stamp is None else stamp
-            sitl.summary.lockstep_dropouts += 1
-            text = "Lockstep: companion silent, continuing without it"
-            sitl.endpoints[i].send_statustext(Severity.WARNING, text, sitl.now_s)
-            sitl.log.event(sitl.now_s, i, "lockstep", text)

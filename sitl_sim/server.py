@@ -367,11 +367,7 @@ class Sitl:
                 ep.flush()
         now_ms = round(self.now_s * 1000.0)  # _answered's threshold
         while True:
-            for i in list(self.dropped):
-                stamp = self.endpoints[i].last_setpoint_time_boot_ms
-                if stamp is not None and stamp > self._drop_stamp.get(i, -1):
-                    self.dropped.discard(i)
-                    self.log.event(self.now_s, i, "lockstep", "rejoined lockstep")
+            self._rejoin_returned()
             dropped = self.dropped
             waiting = [
                 i
@@ -387,19 +383,32 @@ class Sitl:
             remaining = deadline_s - time.monotonic()
             if remaining <= 0.0:
                 for i in waiting:
-                    self.dropped.add(i)
-                    stamp = self.endpoints[i].last_setpoint_time_boot_ms
-                    self._drop_stamp[i] = -1 if stamp is None else stamp
-                    self.summary.lockstep_dropouts += 1
-                    text = "Lockstep: companion silent, continuing without it"
-                    self.endpoints[i].send_statustext(Severity.WARNING, text, self.now_s)
-                    self.log.event(self.now_s, i, "lockstep", text)
+                    self._drop(i)
                 return
             ready, _, _ = select.select(socks, [], [], min(remaining, 0.1))
             # only the endpoints that have data: with N vehicles, N answers each waking
             # the loop would otherwise cost N x N empty reads per tick
             for ep in dict.fromkeys(owner[s.fileno()] for s in ready):
                 ep.poll(self.now_s)
+
+    def _drop(self, i: int) -> None:
+        """Participant i was silent for the lockstep timeout: the world goes on without it."""
+        self.dropped.add(i)
+        stamp = self.endpoints[i].last_setpoint_time_boot_ms
+        self._drop_stamp[i] = -1 if stamp is None else stamp
+        self.summary.lockstep_dropouts += 1
+        text = "Lockstep: companion silent, continuing without it"
+        self.endpoints[i].send_statustext(Severity.WARNING, text, self.now_s)
+        self.log.event(self.now_s, i, "lockstep", text)
+
+    def _rejoin_returned(self) -> None:
+        """Dropped participants that sent a set-point newer than their last one when
+        dropped take part again (the world waits for them from their next tick on)."""
+        for i in list(self.dropped):
+            stamp = self.endpoints[i].last_setpoint_time_boot_ms
+            if stamp is not None and stamp > self._drop_stamp.get(i, -1):
+                self.dropped.discard(i)
+                self.log.event(self.now_s, i, "lockstep", "rejoined lockstep")
 
     # --- the run ---------------------------------------------------------------------------
 
