@@ -37,8 +37,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sitl_sim.firmware.api import Severity, VehicleSnapshot
-from sitl_sim.firmware.battery import fleet_rotor_shaft_power_w
+from sitl_sim.firmware.api import Severity
 from sitl_sim.physics import layout as L
 
 if TYPE_CHECKING:
@@ -108,30 +107,9 @@ class Pipeline:
             for text in self._pending[i]:
                 endpoints[i].send_statustext(Severity.CRITICAL, text, s0 * dt_s)
             self._pending[i].clear()
-        home = sitl.home_offset_ned_m[rows]
-        drag = sitl._drag_n_m_s2[rows]
-        ground_m = world.ground_down_m - 1e-6
-        versions = sitl._params_version
         for f in range(self.frames):
             at = s0 + f * ppa
-            now = at * dt_s
-            x = state[rows]  # one private copy; the snapshots' fields are views of it
-            shaft_power_w = fleet_rotor_shaft_power_w(drag, x[:, L.ROTOR]).tolist()
-            pos = x[:, L.POS] - home
-            vel, quat, rates = x[:, L.VEL], x[:, L.QUAT], x[:, L.RATES]
-            ground = [d >= ground_m for d in x[:, 2].tolist()]
-            for k, i in enumerate(group):
-                fw = firmwares[i]
-                if fw.params_version != versions[i]:
-                    attitude.set_params(i, fw.attitude_params())
-                    versions[i] = fw.params_version
-                fw.set_shaft_power_w(shaft_power_w[k])
-                snap = VehicleSnapshot.of(pos[k], vel[k], quat[k], rates[k], ground[k])
-                out = fw.step(now, snap, dt_att)
-                for ev in out.events:
-                    endpoints[i].send_statustext(ev.severity, ev.text, now)
-                    sitl.log.event(now, i, "statustext", ev.text, severity=int(ev.severity))
-                attitude.set_setpoint(i, out.setpoint)
+            sitl._step_firmwares(rows, at * dt_s)
             world.set_pwm(attitude.step(state, dt_att, rows))
             world.step_rows(rows, at, ppa)
             t = (at + ppa) * dt_s

@@ -236,14 +236,19 @@ class Sitl:
             on_ground=float(x[2]) >= self.world.ground_down_m - 1e-6,
         )
 
-    def _snapshots(self) -> list[VehicleSnapshot]:
-        """``_snapshot(i)`` of every vehicle, from one copy of the world state.
+    def _snapshots(self, rows: np.ndarray | None = None) -> list[VehicleSnapshot]:
+        """``_snapshot(i)`` of every vehicle (or of ``rows``, in that order), from one copy
+        of the world state.
 
         The same values; each vehicle's fields are views of its own rows of that copy
         (a firmware keeps its last snapshot: it must not change with the world).
         """
-        x = self.world.state.copy()
-        pos = x[:, L.POS] - self.home_offset_ned_m
+        if rows is None:
+            x = self.world.state.copy()
+            pos = x[:, L.POS] - self.home_offset_ned_m
+        else:
+            x = self.world.state[rows]  # a copy
+            pos = x[:, L.POS] - self.home_offset_ned_m[rows]
         ground_m = self.world.ground_down_m - 1e-6
         ground = [d >= ground_m for d in x[:, 2].tolist()]  # Python floats: as _snapshot
         vel, quat, rates = x[:, L.VEL], x[:, L.QUAT], x[:, L.RATES]
@@ -251,6 +256,32 @@ class Sitl:
             VehicleSnapshot.of(pos[i], vel[i], quat[i], rates[i], ground[i])
             for i in range(len(ground))
         ]
+
+    def _step_firmwares(self, rows: np.ndarray | None, now: float) -> None:
+        """Step the firmware of every vehicle (or of ``rows``) at ``now`` [s] on the world
+        state as it is: new parameters to the attitude law, shaft power, the state
+        machine, its STATUSTEXTs (sent and logged), the set-point for the attitude law."""
+        state = self.world.state
+        if rows is None:
+            order: range | list[int] = range(len(self.firmwares))
+            shaft = fleet_rotor_shaft_power_w(self._drag_n_m_s2, state[:, L.ROTOR])
+        else:
+            order = rows.tolist()
+            shaft = fleet_rotor_shaft_power_w(self._drag_n_m_s2[rows], state[rows, L.ROTOR])
+        shaft_power_w = shaft.tolist()
+        snaps = self._snapshots(rows)
+        attitude, versions, dt_att = self.attitude, self._params_version, self.dt_att
+        for k, i in enumerate(order):
+            fw = self.firmwares[i]
+            if fw.params_version != versions[i]:
+                attitude.set_params(i, fw.attitude_params())
+                versions[i] = fw.params_version
+            fw.set_shaft_power_w(shaft_power_w[k])
+            out = fw.step(now, snaps[k], dt_att)
+            for ev in out.events:
+                self.endpoints[i].send_statustext(ev.severity, ev.text, now)
+                self.log.event(now, i, "statustext", ev.text, severity=int(ev.severity))
+            attitude.set_setpoint(i, out.setpoint)
 
     def _telemetry(self, i: int, t_s: float | None = None) -> TelemetrySnapshot:
         """Vehicle i's telemetry snapshot, stamped ``t_s`` [s] (default: the world time)."""
@@ -284,20 +315,7 @@ class Sitl:
                 ep.poll(now)
         state = self.world.state
         attitude = self.attitude
-        dt_att = self.dt_att
-        shaft_power_w = fleet_rotor_shaft_power_w(self._drag_n_m_s2, state[:, L.ROTOR]).tolist()
-        snaps = self._snapshots()
-        versions = self._params_version
-        for i, fw in enumerate(self.firmwares):
-            if fw.params_version != versions[i]:
-                attitude.set_params(i, fw.attitude_params())
-                versions[i] = fw.params_version
-            fw.set_shaft_power_w(shaft_power_w[i])
-            out = fw.step(now, snaps[i], dt_att)
-            for ev in out.events:
-                self.endpoints[i].send_statustext(ev.severity, ev.text, now)
-                self.log.event(now, i, "statustext", ev.text, severity=int(ev.severity))
-            attitude.set_setpoint(i, out.setpoint)
+        self._step_firmwares(None, now)
         self.world.set_pwm(attitude.step(state, self.dt_att))
         self.world.step(self.rates.physics_per_attitude)
         self.now_s = self.world.time_s
