@@ -22,6 +22,7 @@ After every run it also prints the CPU time per simulated second of the SITL and
 median companion (user + system, from /proc), which says where a run's time goes.
 
     .venv/bin/python bench/fleet.py [--repeats 3] [--max-vehicles 50] [--quick] [--sizes 24,28]
+        [--far-peer-m 30]
 """
 
 from __future__ import annotations
@@ -188,6 +189,14 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="one repeat, fleet sizes 3, 8 only")
     ap.add_argument("--part", choices=["a", "b", "all"], default="all", help="(a), (b) or both")
     ap.add_argument(
+        "--far-peer-m",
+        type=float,
+        default=30.0,
+        metavar="M",
+        help="(b)'s [formation] far_peer_m: peers beyond M get 2 of the 10 publishes a "
+        "second (docs/swarm.md); 0 = every publish to every peer (default 30)",
+    )
+    ap.add_argument(
         "--sizes",
         type=lambda v: [int(x) for x in v.split(",")],
         default=None,
@@ -205,7 +214,7 @@ def main() -> int:
             sizes = [3, 8] if args.quick else [n for n in (3, 5, 8, 12, 16, 20, 24, 32, 40, 50)
                                                if n <= args.max_vehicles]  # fmt: skip
             sizes = args.sizes or sizes
-            rss_peaks += part_b(tmpd, sizes)
+            rss_peaks += part_b(tmpd, sizes, args.far_peer_m)
     peaks = sorted(rss_peaks)
     if peaks:
         med = statistics.median(peaks) / 1024
@@ -237,12 +246,16 @@ def part_a(tmpd: Path, repeats: int) -> list[int]:
     return rss_peaks
 
 
-def part_b(tmpd: Path, sizes: list[int]) -> list[int]:
+def part_b(tmpd: Path, sizes: list[int], far_peer_m: float) -> list[int]:
     """(b): growing hover fleets in lockstep, then the largest at 1x with the real-time
     clock; returns companion RSS peaks."""
     rss_peaks: list[int] = []
     mission = tmpd / "hover.toml"
-    mission.write_text(HOVER_MISSION)
+    mission.write_text(
+        HOVER_MISSION.replace("[formation]\n", f"[formation]\nfar_peer_m = {far_peer_m!r}\n")
+    )
+    far = f"beyond {far_peer_m:g} m at 2 Hz" if far_peer_m > 0 else "all at 10 Hz"
+    print(f"(b) hover, diamond 15 m, swarm publishes at 10 Hz, far peers {far}")
     best = 0
     print("(b)  vehicles  sim_s   wall_s   x whole run  x in flight  exit codes ok")
     for n in sizes:

@@ -21,6 +21,7 @@ from typing import Literal
 
 from companion.control.gains import GainsFile, load_gains, position_params
 from companion.control.position import PositionParams
+from companion.formation.far_peers import far_period_error
 from companion.link.profiles import ProfileName
 from companion.mission import MissionFile, load_mission
 from uavcore.airframe import Airframe, load_airframe
@@ -382,6 +383,11 @@ def _check_troop(cpath: Path, fc: FleetConfig, mission: MissionFile) -> None:
     if f.vehicles > 1 and not fc.swarm.publish:
         raise ConfigError(cpath, "swarm.publish", fc.swarm.publish,
                           "a troop member needs its own swarm HOST:PORT")  # fmt: skip
+    why = far_period_error(f.far_peer_every, fc.swarm.publish_hz, f.leader_timeout_s)
+    if f.far_peer_m > 0.0 and why is not None:
+        raise ConfigError(cpath, "swarm.publish_hz", fc.swarm.publish_hz,
+                          f"with the mission's far_peer_every = {f.far_peer_every} "
+                          f"({fc.mission.file}): {why}")  # fmt: skip
 
 
 def load_config(path: str | Path) -> LoadedConfig:

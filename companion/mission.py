@@ -26,7 +26,8 @@ Troop missions (docs/formation.md) add:
 
     [formation]   vehicles, shape, spacing_m, frame, custom_offsets_m, start_ne_m,
                   min_separation_m, separation_margin_m, leader_timeout_s, on_leader_loss,
-                  leader_wait_s, transition_s, approach_speed_m_s, approach_distance_m
+                  leader_wait_s, transition_s, approach_speed_m_s, approach_distance_m,
+                  far_peer_m, far_peer_every
     [[formation.events]]  t_s, shape, spacing_m     (shape changes at mission times)
     [[obstacle]]  name, north_min_m, north_max_m, east_min_m, east_max_m, height_m
                   (mission frame, as sitl-sim's world files)
@@ -57,6 +58,7 @@ from companion.control.references import (
     Reference,
     WaypointReference,
 )
+from companion.formation.far_peers import FAR_PEER_EXTRA_M
 from companion.formation.shapes import SHAPES
 from uavcore.geo import GeoPoint
 from uavcore.obstacle import Obstacle
@@ -314,6 +316,15 @@ class TroopSpec:
         default=2.0,
         metadata=spec(doc="farther than this from the slot: approach mode", unit="m", gt=0.0),
     )
+    far_peer_m: float = field(
+        default=0.0,
+        metadata=spec(doc="peers farther than this get every far_peer_every-th publish only "
+                      "(0 = every publish to every peer; docs/swarm.md)", unit="m", ge=0.0,
+                      le=10_000.0),
+    )  # fmt: skip
+    far_peer_every: int = field(
+        default=5, metadata=spec(doc="publishes per far peer period", ge=2, le=100)
+    )
     events: tuple[FormationEventSpec, ...] = field(
         default=(), metadata=spec(doc="shape changes at mission times")
     )
@@ -326,6 +337,13 @@ class TroopSpec:
             raise ValueError(
                 f"custom_offsets_m: shape 'custom' needs {self.vehicles} offsets (one per "
                 f"vehicle, the first [0, 0, 0]), got {len(self.custom_offsets_m)}"
+            )
+        reach_m = self.min_separation_m + self.separation_margin_m + FAR_PEER_EXTRA_M
+        if 0.0 < self.far_peer_m < reach_m:
+            raise ValueError(
+                f"far_peer_m: {self.far_peer_m:g} m is inside what the separation term and "
+                f"the approach's steering act on; use 0 (off) or at least min_separation_m "
+                f"+ separation_margin_m + {FAR_PEER_EXTRA_M:g} m = {reach_m:g} m"
             )
         times = [e.t_s for e in self.events]
         if times != sorted(times):

@@ -31,6 +31,7 @@ import numpy as np
 from companion.control import position as pos
 from companion.control.gains import GainsFile, attitude_params, position_params
 from companion.control.references import ReferenceSample
+from companion.formation.far_peers import BoundaryState, is_near
 from companion.formation.member import Mode, OwnState, PeerView, TroopMember
 from companion.formation.plan import TroopPlan
 from companion.formation.shapes import SHAPES
@@ -65,6 +66,8 @@ class TroopResult:
         commands: (t_s, shape, refusal or None).
         finished_at_s: per member, the time its mission ended (nan if it did not).
         plan: the troop plan flown.
+        samples_delivered: samples the members received (far peers get fewer, see
+            companion.formation.far_peers).
     """
 
     t_s: np.ndarray
@@ -80,6 +83,7 @@ class TroopResult:
     finished_at_s: np.ndarray
     plan: TroopPlan
     killed: dict[int, float] = field(default_factory=dict)
+    samples_delivered: int = 0
 
     def pair_distances_m(self) -> np.ndarray:
         """(k, n, n) distances between members [m] (inf on the diagonal)."""
@@ -138,7 +142,12 @@ def simulate_troop(
     v = np.zeros((n, 3))
     acc = np.zeros((n, 3))
     g = np.array([0.0, 0.0, GRAVITY_M_S2])
-    inbox: list[list[tuple[float, PeerView]]] = [[] for _ in range(n)]  # per sender: (t, view)
+    # per sender: (t, view, far period index, first of its period)
+    inbox: list[list[tuple[float, PeerView, int, bool]]] = [[] for _ in range(n)]
+    spec = plan.spec
+    far_every = spec.far_peer_every if spec.far_peer_m > 0.0 else 1
+    far_period_s = far_every * publish_every * dt_pos
+    at_boundary: dict[int, dict[int, BoundaryState]] = {}  # period -> member -> state
     rec_p = np.full((n_ticks, n, 3), np.nan)
     rec_v = np.full((n_ticks, n, 3), np.nan)
     rec_r = np.full((n_ticks, n, 3), np.nan)
@@ -156,6 +165,7 @@ def simulate_troop(
     k_phys = rates.physics_per_attitude
     dt_att = 1.0 / rates.attitude_hz
     next_progress = 0.0
+    delivered = 0
     k = 0
     for k in range(n_ticks):
         t = k * dt_pos
@@ -189,8 +199,16 @@ def simulate_troop(
                 for j in range(n):
                     if j == i:
                         continue
-                    for stamp, view in reversed(inbox[j]):  # published before this tick
-                        if stamp < t - 1e-9:
+                    for stamp, view, q, first in reversed(inbox[j]):  # published before t
+                        if stamp < t - 1e-9 and (
+                            first
+                            or is_near(
+                                at_boundary.get(q, {}).get(j),
+                                at_boundary.get(q, {}).get(i),
+                                spec.far_peer_m,
+                                far_period_s,
+                            )
+                        ):  # sent to i (far peers get only the first of each far period)
                             views[j] = replace(view, age_s=t - stamp)
                             break
                 out = members[i].step(t, OwnState(p[i], v[i], yaw[i]), views)
@@ -208,12 +226,27 @@ def simulate_troop(
                     all_done = False
                 if k % publish_every == 0:
                     m = members[i]
+                    q, r = divmod(k // publish_every, far_every)
+                    if r == 0 and far_every > 1:
+                        at_boundary.setdefault(q, {})[i] = BoundaryState(
+                            i, tuple(p[i].tolist()), tuple(v[i].tolist()),
+                            out.mode is Mode.LEAD,
+                        )  # fmt: skip
+                        at_boundary.pop(q - 9, None)  # older than any inbox entry
+                    delivered += sum(
+                        1
+                        for j in range(n)
+                        if j != i
+                        and (r == 0 or is_near(at_boundary.get(q, {}).get(i),
+                                               at_boundary.get(q, {}).get(j),
+                                               spec.far_peer_m, far_period_s))
+                    )  # fmt: skip
                     inbox[i].append((t, PeerView(
                         member=i, pos_ned_m=p[i].copy(), vel_ned_m_s=v[i].copy(), age_s=0.0,
                         yaw_rad=float(yaw[i]), slot=m.slot, mode=int(out.mode),
                         shape_code=SHAPES.index(m.shape), generation=m.generation,
                         spacing_m=m.spacing_m, mission_t_s=out.mission_t_s,
-                    )))  # fmt: skip
+                    ), q, r == 0))  # fmt: skip
                     if len(inbox[i]) > 8:
                         del inbox[i][0]
             rec_p[k, i], rec_v[k, i], rec_r[k, i] = p[i], v[i], ref.pos_ned_m
@@ -263,6 +296,7 @@ def simulate_troop(
         finished_at_s=finished,
         plan=plan,
         killed=kill,
+        samples_delivered=delivered,
     )
 
 

@@ -43,6 +43,12 @@ from typing import TextIO
 
 import numpy as np
 
+from companion.formation.far_peers import (
+    BoundaryState,
+    far_period_error,
+    is_near,
+    period_start_ms,
+)
 from companion.formation.member import MemberOutput, Mode, OwnState, PeerView, TroopMember
 from companion.formation.peer_frame import MEMBER_IDS, PeerFrame
 from companion.formation.plan import TroopPlan
@@ -52,6 +58,7 @@ from companion.runtime.clock import Tick
 from companion.runtime.logs import RunLogs
 from companion.swarm.link import SwarmLink
 from companion.swarm.sample import ShapeCommand, SwarmSample
+from companion.swarm.wire import wire_state
 
 LOCKSTEP_WAIT_S = 0.25
 """Longest wall wait for a live peer's sample in lockstep [s]."""
@@ -84,7 +91,9 @@ class NullSwarmLink:
         return 0
 
     def wait(self, timeout_s: float) -> None: ...
-    def publish(self, s: SwarmSample) -> None: ...
+    def publish(
+        self, s: SwarmSample, skip: frozenset[int] = frozenset(), heartbeat: bool = True
+    ) -> None: ...
     def peer_ids(self) -> list[int]:
         return []
 
@@ -129,6 +138,27 @@ class TroopRuntime:
         self.stamp_ages = stamp_ages
         self.lockstep = lockstep
         self.period_ms = max(1, round(1000.0 / publish_hz))
+        spec = plan.spec
+        self.far_peer_m = spec.far_peer_m
+        """far peers get only each period's first publish beyond this (0: off) [m]"""
+        far = spec.far_peer_m > 0.0 and not isinstance(link, NullSwarmLink)
+        self.far_every = spec.far_peer_every if far else 1
+        self.far_period_ms = self.period_ms * self.far_every
+        self._far_period_s = self.far_period_ms / 1000.0
+        why = far_period_error(self.far_every, publish_hz, spec.leader_timeout_s)
+        if self.far_every > 1 and why is not None:
+            raise ValueError(f"far_peer_every: {why}")
+        self._boundary: int | None = None
+        """the stamp of the current period's boundary publish, or None (not published at
+        one yet) [ms]"""
+        self._own_boundary: dict[int, BoundaryState] = {}
+        """our own state at the last boundaries, as the wire carries it, by stamp [ms]"""
+        self._skip: frozenset[int] = frozenset()
+        self._skip_of: int | None = None  # the boundary the skip set is for
+        self._near: dict[int, bool] = {}  # sysid -> near, this period (receiving side)
+        self._near_of: int | None = None  # the boundary of those decisions
+        self._publishes = 0  # wall clock: counts publishes for the periods
+        self._last_far_slot: int | None = None
         self.frame = PeerFrame()
         """The peers' views (by member id), kept from tick to tick."""
         self.last: MemberOutput | None = None
@@ -140,6 +170,8 @@ class TroopRuntime:
         self.commands_accepted = 0
         self.commands_refused = 0
         self.samples_sent = 0
+        self.peer_waits_timed_out = 0
+        """lockstep ticks that went on without a live peer's sample (LOCKSTEP_WAIT_S)"""
         self._view_sample: dict[int, SwarmSample] = {}  # member -> sample of its view
         self._view_time = np.zeros(MEMBER_IDS)  # stamp_ms, or received_wall_s (wall clock)
         self._newest_ms: list[int] = []  # the peers' newest stamps [ms], sorted
@@ -190,16 +222,55 @@ class TroopRuntime:
         expected = ((tick.stamp_ms - 1) // self.period_ms) * self.period_ms
         timeout_ms = self.plan.spec.leader_timeout_s * 1000.0
         deadline = time.monotonic() + LOCKSTEP_WAIT_S
+        boundary = period_start_ms(expected, self.far_period_ms)
         while True:
             self._look_up(tick)
-            # the newest stamp below `expected` is the live one if any is (the youngest)
-            newest = self._newest_ms
-            i = bisect.bisect_left(newest, expected)
-            missing = i > 0 and tick.stamp_ms - newest[i - 1] < timeout_ms
+            if expected != boundary:  # far peers sent only the boundary's
+                missing = self._far_missing(tick.stamp_ms, expected, boundary, timeout_ms)
+            else:
+                # the newest stamp below `expected` is the live one if any is (the youngest)
+                newest = self._newest_ms
+                i = bisect.bisect_left(newest, expected)
+                missing = i > 0 and tick.stamp_ms - newest[i - 1] < timeout_ms
             remaining = deadline - time.monotonic()
-            if not missing or remaining <= 0.0:
+            if not missing:
+                return
+            if remaining <= 0.0:
+                self.peer_waits_timed_out += 1
                 return
             self.link.wait(min(remaining, 0.02))
+
+    def _far_missing(self, stamp_ms: int, expected: int, boundary: int, timeout_ms: float) -> bool:
+        """Between boundaries: is a live peer's sample missing? A near peer's is due at
+        ``expected``, a far one's at ``boundary`` [ms] (companion.formation.far_peers)."""
+        link = self.link
+        if self._near_of != boundary:
+            self._near, self._near_of = {}, boundary
+        near = self._near
+        for sysid in link.peer_ids():
+            s = link.latest(sysid)
+            if s is None or stamp_ms - s.stamp_ms >= timeout_ms or s.stamp_ms >= expected:
+                continue  # not live, or in
+            is_near_peer = near.get(sysid)
+            if is_near_peer is None:
+                is_near_peer = near[sysid] = self._is_near(sysid, boundary)
+            if s.stamp_ms < (expected if is_near_peer else boundary):
+                return True
+        return False
+
+    def _is_near(self, sysid: int, boundary: int) -> bool:
+        """Do we and peer ``sysid`` exchange every publish of the period that starts at
+        ``boundary`` [ms]? From both states at the boundary (lockstep: exactly those
+        stamped ``boundary``, so both sides decide alike; else the peer's newest)."""
+        own = self._own_boundary.get(boundary)
+        if self.lockstep:
+            s = self.link.latest(sysid, boundary + 1)
+            if s is not None and s.stamp_ms != boundary:
+                s = None
+        else:
+            s = self.link.latest(sysid)
+        peer = None if s is None else _boundary_state(s)
+        return is_near(own, peer, self.far_peer_m, self._far_period_s)
 
     def _look_up(self, tick: Tick) -> None:
         """Look the peers up in the link when their views may have changed (module
@@ -291,28 +362,76 @@ class TroopRuntime:
         m = self.member
         mission_t = out.mission_t_s if out is not None and out.mission_t_s >= 0.0 else -1.0
         if due:
-            self.link.publish(
-                SwarmSample(
-                    sysid=0,  # filled in by the link
-                    stamp_ms=int(tick.stamp_ms),  # the tick time: peers wait on this grid
-                    pos_ned_m=np.asarray(state.pos_ned_m, dtype=float),
-                    vel_ned_m_s=np.asarray(state.vel_ned_m_s, dtype=float),
-                    roll_rad=float(state.euler_rad[0]),
-                    pitch_rad=float(state.euler_rad[1]),
-                    yaw_rad=float(state.euler_rad[2]),
-                    yaw_rate_rad_s=0.0,
-                    member=self.member_id,
-                    slot=m.slot,
-                    phase=phase_code,
-                    decision=int(m.mode) if out is not None else int(Mode.WAIT),
-                    shape_code=m.shape_code,
-                    shape_generation=m.generation,
-                    mission_t_s=mission_t,
-                    health=health,
-                    spacing_m=float(m.spacing_m),
-                )
+            sample = SwarmSample(
+                sysid=0,  # filled in by the link
+                stamp_ms=int(tick.stamp_ms),  # the tick time: peers wait on this grid
+                pos_ned_m=np.asarray(state.pos_ned_m, dtype=float),
+                vel_ned_m_s=np.asarray(state.vel_ned_m_s, dtype=float),
+                roll_rad=float(state.euler_rad[0]),
+                pitch_rad=float(state.euler_rad[1]),
+                yaw_rad=float(state.euler_rad[2]),
+                yaw_rate_rad_s=0.0,
+                member=self.member_id,
+                slot=m.slot,
+                phase=phase_code,
+                decision=int(m.mode) if out is not None else int(Mode.WAIT),
+                shape_code=m.shape_code,
+                shape_generation=m.generation,
+                mission_t_s=mission_t,
+                health=health,
+                spacing_m=float(m.spacing_m),
             )
+            if self.far_every == 1:
+                self.link.publish(sample)
+            else:
+                skip = self._far_skip(tick, sample)
+                self.link.publish(sample, skip, heartbeat=not skip)
             self.samples_sent += 1
+
+    def _far_skip(self, tick: Tick, sample: SwarmSample) -> frozenset[int]:
+        """The far peers' sysids not to send ``sample`` to: none at a period's boundary
+        (whose state is then kept), else those :func:`is_near` says are far, decided
+        once per period (companion.formation.far_peers)."""
+        if self._is_boundary(tick):
+            b = self._boundary = int(tick.stamp_ms)
+            try:
+                pos, vel = wire_state(
+                    sample.pos_ned_m.tolist(), sample.vel_ned_m_s.tolist(), sample.yaw_rad,
+                    self.link.frame,
+                )  # fmt: skip
+            except ValueError:  # does not fit the message: the publish will say so
+                return frozenset()
+            own = self._own_boundary
+            own[b] = BoundaryState(self.link.sysid, pos, vel, sample.decision == int(Mode.LEAD))
+            for old in [k for k in own if k < b - self.far_period_ms]:
+                del own[old]
+            return frozenset()
+        cur = self._boundary
+        if cur is None or (
+            self.lockstep and cur != period_start_ms(tick.stamp_ms, self.far_period_ms)
+        ):  # not published at this period's boundary: nothing is far
+            return frozenset()
+        if self._skip_of != cur:
+            self._skip_of = cur
+            self._skip = frozenset(
+                sysid for sysid in self.link.peer_ids() if not self._is_near(sysid, cur)
+            )
+        return self._skip
+
+    def _is_boundary(self, tick: Tick) -> bool:
+        """Is this publish the first of a far period? Lockstep: on the far grid;
+        speed-up: the first in a new far slot of autopilot time; wall clock: every
+        ``far_every``-th publish."""
+        if self.stamp_ages:
+            if self.lockstep:
+                return tick.stamp_ms % self.far_period_ms == 0
+            slot = tick.stamp_ms // self.far_period_ms
+            if slot == self._last_far_slot:
+                return False
+            self._last_far_slot = slot
+            return True
+        self._publishes += 1
+        return (self._publishes - 1) % self.far_every == 0
 
     def write_row(self) -> None:
         """The ``troop.csv`` row of the tick :meth:`publish_tick` published for (none when
@@ -362,10 +481,21 @@ class TroopRuntime:
             "shape": m.shape,
             "generation": m.generation,
             "samples_sent": self.samples_sent,
+            "peer_waits_timed_out": self.peer_waits_timed_out,
             "commands_accepted": self.commands_accepted,
             "commands_refused": self.commands_refused,
             "link": dict(self.link.counters),
         }
+
+
+def _boundary_state(s: SwarmSample) -> BoundaryState:
+    """A peer's sample as :func:`is_near` takes it."""
+    return BoundaryState(
+        s.sysid,
+        tuple(s.pos_ned_m.tolist()),
+        tuple(s.vel_ned_m_s.tolist()),
+        s.decision == int(Mode.LEAD),
+    )
 
 
 def _view(s: SwarmSample, age_s: float) -> PeerView:

@@ -176,6 +176,10 @@ class SwarmLink:
         self._peer_list: tuple[Address, ...] = ()
         self._tlog: TlogFile | None = None
         self._last_heartbeat_s: float | None = None
+        self._address_of: dict[int, Address] = {}
+        """each peer's source address by sysid (its last sample's): where to skip it"""
+        self._skip_key: frozenset[int] | None = None
+        self._skip_addresses: tuple[Address, ...] = ()
         self._parse_publish: Callable[[bytes], PublishDatagram | None] = parse_publish
         """The receive fast path's parser (a test sets one that always says None)."""
 
@@ -270,22 +274,38 @@ class SwarmLink:
         if self._tlog is not None:
             self._tlog.write_frames(frames)
 
-    def publish(self, s: SwarmSample) -> None:
+    def publish(
+        self, s: SwarmSample, skip: frozenset[int] = frozenset(), heartbeat: bool = True
+    ) -> None:
         """Send our state to every peer (see the wire format); HEARTBEAT at 1 Hz.
+
+        ``skip``: sysids not to send this one to (far peers between their periods'
+        boundaries, companion.formation.far_peers); a sysid not heard yet has no known
+        address and is sent to. ``heartbeat=False`` holds a due HEARTBEAT back for the
+        next publish that allows it (one that goes to every peer).
 
         The frames carry our sysid; ``s.sysid`` must be ours or 0. Raises ValueError if it
         is another's and ConnectionError if the link is not open; network errors are
-        counted (``tx_errors``), not raised.
+        counted (``tx_errors``), not raised. The tlog gets the frames once.
         """
         if s.sysid not in (0, self.sysid):
             raise ValueError(f"publish: sample of sysid {s.sysid}, link is sysid {self.sysid}")
         self._require_socket()
         payloads = state_payloads(s, self.frame)
         now = time.monotonic()
-        if self._last_heartbeat_s is None or now - self._last_heartbeat_s >= HEARTBEAT_PERIOD_S:
+        if heartbeat and (
+            self._last_heartbeat_s is None or now - self._last_heartbeat_s >= HEARTBEAT_PERIOD_S
+        ):
             self._last_heartbeat_s = now
             payloads.insert(0, (HEARTBEAT, heartbeat_payload(s)))
-        self._send(self._encoder.pack_payloads(payloads), self._peer_list)
+        addresses = self._peer_list
+        if skip:
+            if skip is not self._skip_key:  # the same set object for a whole period
+                drop = {self._address_of[i] for i in skip if i in self._address_of}
+                self._skip_key = skip
+                self._skip_addresses = tuple(a for a in addresses if a not in drop)
+            addresses = self._skip_addresses
+        self._send(self._encoder.pack_payloads(payloads), addresses)
 
     def answer(self, cmd: ShapeCommand, result: int, text: str = "") -> None:
         """COMMAND_ACK (MAV_CMD_USER_1, ``result`` a MAV_RESULT) to the command's sender.
@@ -392,6 +412,9 @@ class SwarmLink:
         c["rx_messages"] += len(frames)
         if self._peers.add(sample):
             self._note(f"swarm link: heard sysid {p.sysid} from {addr[0]}:{addr[1]}")
+        if self._address_of.get(p.sysid) != addr:
+            self._address_of[p.sysid] = addr
+            self._skip_key = None
         c["rx_samples"] += 1
         return 1
 
@@ -483,6 +506,9 @@ class SwarmLink:
             return 0
         if self._peers.add(sample):
             self._note(f"swarm link: heard sysid {sysid} from {addr[0]}:{addr[1]}")
+        if self._address_of.get(sysid) != addr:
+            self._address_of[sysid] = addr
+            self._skip_key = None
         self.counters["rx_samples"] += 1
         return 1
 

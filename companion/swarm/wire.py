@@ -152,3 +152,17 @@ def position_values(
         raise ValueError(f"heading {hdg_cdeg} cdeg out of range")
     pos = frame.ned(lat_e7 / 1e7, lon_e7 / 1e7, alt_mm / 1000.0)
     return pos, (vx_cm_s / 100.0, vy_cm_s / 100.0, vz_cm_s / 100.0)
+
+
+def wire_state(
+    pos_ned_m: tuple[float, float, float] | list[float],
+    vel_ned_m_s: tuple[float, float, float] | list[float],
+    yaw_rad: float,
+    frame: NedFrame,
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """A state as its receivers decode it: (pos_ned_m [m], vel_ned_m_s [m/s]) after the
+    round trip through the integer fields (the same floats a peer's sample holds);
+    ValueError when it does not fit GLOBAL_POSITION_INT."""
+    f = position_fields(0, pos_ned_m, vel_ned_m_s, yaw_rad, frame)
+    _, lat, lon, alt, _, vx, vy, vz, hdg = f
+    return position_values(lat, lon, alt, vx, vy, vz, hdg, frame)

@@ -170,3 +170,29 @@ def test_leader_crash_promotes_the_next_member(tmp_path: Path) -> None:
     _, pos = truth(out, 3)
     assert min_distance_m(pos) >= 10.0
     assert not collisions(out)
+
+
+def test_far_peers_at_a_lower_rate_repeat_and_keep_clear(tmp_path: Path) -> None:
+    """Six members abreast (75 m wide), far peers (beyond 25 m) at 2 of 10 publishes a
+    second: the run repeats to the bit, no member ever waited for a sample that was not
+    sent, the far peers' traffic is cut, the troop keeps clear and passes."""
+    mission = tmp_path / "far.toml"
+    mission.write_text(straight_troop("far_peers", north_m=60.0, vehicles=6, shape="line",
+                                      spacing_m=15.0, extra="far_peer_m = 25.0\n"))  # fmt: skip
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert fleet_run(a, mission) == 0
+    assert fleet_run(b, mission, "--no-report") == 0
+    assert metrics(a)["passed"], metrics(a)["failures"]
+    for i in range(6):
+        la = (a / f"member{i}" / "loop.csv").read_text().splitlines()
+        lb = (b / f"member{i}" / "loop.csv").read_text().splitlines()
+        assert la == lb, f"member {i}: lockstep runs differ"
+    received = []
+    for i in range(6):
+        troop = json.loads((a / f"member{i}" / "summary.json").read_text())["troop"]
+        assert troop["peer_waits_timed_out"] == 0, i
+        received.append(troop["link"]["rx_samples"] / (5 * troop["samples_sent"]))
+    assert min(received) < 0.7  # an end member hears its far neighbours at 2 Hz only
+    _, pos = truth(a, 6)
+    assert min_distance_m(pos) >= 10.0
+    assert not collisions(a)
