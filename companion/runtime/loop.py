@@ -45,6 +45,7 @@ from companion.runtime.failsafe import (
 from companion.runtime.guard import IDLE_Q, SetpointGuard
 from companion.runtime.logs import RunLogs
 from companion.runtime.sequence import AIRBORNE, FlightSequence, Phase, ThrustConfig
+from companion.swarm.codes import PhaseCode
 
 if TYPE_CHECKING:
     from companion.runtime.troop import TroopRuntime
@@ -275,12 +276,13 @@ class FlightLoop:
         self.logs.event(tick.t_s, f"{phase}: pos ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m{err}")
 
 
-_PHASE_CODES: dict[Phase | None, int] = {phase: i for i, phase in enumerate(Phase)}
-_PHASE_CODES[None] = 255
+_PHASE_CODES: dict[Phase | None, int] = {phase: int(PhaseCode.of(phase.value)) for phase in Phase}
+_PHASE_CODES[None] = int(PhaseCode.UNKNOWN)
 
 
 def _phase_code(phase: Phase | None) -> int:
-    """The phase's index in :class:`Phase` (the swarm link's ``phase``), 255 before any."""
+    """The phase's :class:`~companion.swarm.codes.PhaseCode` (the swarm link's ``phase``
+    and troop.csv's), UNKNOWN (0) before any."""
     return _PHASE_CODES[phase]
 
 

@@ -290,6 +290,7 @@ def run_flight(
         if check:
             logs.info["check_report"] = seq.check_report
         if troop is not None:
+            troop.leave()
             logs.info["troop"] = troop.summary()
             troop.close()
         link.close()

@@ -17,9 +17,13 @@ before answering a tick it waits (up to ``LOCKSTEP_WAIT_S`` of wall time) for th
 samples every live peer published before that tick. A peer publishes before its
 set-point, and the SITL does not start the next tick before every set-point is in, so
 the wait is only for the loopback delivery: every member sees the same samples at the
-same ticks and a lockstep run repeats. With ``clock = "wall"`` (the field: separate
-autopilot clocks) the newest sample is used and its age is measured on the receive
-time (``time.monotonic()``).
+same ticks and a lockstep run repeats. A member whose companion ends repeats its last
+sample with phase DONE (:meth:`TroopRuntime.leave`); a peer whose newest sample says
+DONE is not waited for (before, each of the last ticks waited the whole
+``LOCKSTEP_WAIT_S`` for it until it was ``leader_timeout_s`` old). Far peers
+(companion.formation.far_peers) are waited for only at their periods' boundaries. With
+``clock = "wall"`` (the field: separate autopilot clocks) the newest sample is used and
+its age is measured on the receive time (``time.monotonic()``).
 
 Cost per tick. The peers' views are kept from tick to tick in a
 :class:`~companion.formation.peer_frame.PeerFrame`: the link's peers are looked up
@@ -34,10 +38,12 @@ whatever the troop size.
 from __future__ import annotations
 
 import bisect
+import contextlib
 import csv
 import math
 import time
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import TextIO
 
@@ -56,6 +62,7 @@ from companion.formation.shapes import SHAPES
 from companion.link.telemetry import VehicleState
 from companion.runtime.clock import Tick
 from companion.runtime.logs import RunLogs
+from companion.swarm.codes import PhaseCode
 from companion.swarm.link import SwarmLink
 from companion.swarm.sample import ShapeCommand, SwarmSample
 from companion.swarm.wire import wire_state
@@ -68,6 +75,8 @@ MAV_STATE_STANDBY = 3
 MAV_STATE_ACTIVE = 4
 MAV_STATE_CRITICAL = 5
 
+_DONE = int(PhaseCode.DONE)
+"""the phase of a peer's last sample when it left (:meth:`TroopRuntime.leave`)"""
 _MODE_NAMES = {mode: mode.name.lower() for mode in Mode}
 """troop.csv's ``mode`` of each mode."""
 
@@ -171,6 +180,7 @@ class TroopRuntime:
         self.commands_refused = 0
         self.samples_sent = 0
         self.peer_waits_timed_out = 0
+        self._last_sent: SwarmSample | None = None
         """lockstep ticks that went on without a live peer's sample (LOCKSTEP_WAIT_S)"""
         self._view_sample: dict[int, SwarmSample] = {}  # member -> sample of its view
         self._view_time = np.zeros(MEMBER_IDS)  # stamp_ms, or received_wall_s (wall clock)
@@ -191,6 +201,20 @@ class TroopRuntime:
         self._csv_file = open(run_dir / "troop.csv", "w", newline="", encoding="utf-8")  # noqa: SIM115
         self._csv = csv.writer(self._csv_file)
         self._csv.writerow(_CSV_FIELDS)
+
+    def leave(self) -> None:
+        """Tell the peers we publish no more (the companion is ending): our last sample
+        once more, to every peer, with the same stamp and phase DONE. A peer in lockstep
+        then stops waiting for our samples at once (``_wait_for_peers``) instead of for
+        ``leader_timeout_s``; the repeated stamp replaces the sample it had, and nothing
+        but the phase changes. Not on a crash (nobody says goodbye then)."""
+        last = self._last_sent
+        if last is None or last.phase == int(PhaseCode.DONE):
+            return
+        # a closed link, or a state that did not fit: nothing to repeat
+        with contextlib.suppress(ConnectionError, ValueError):
+            self.link.publish(replace(last, phase=int(PhaseCode.DONE)), heartbeat=False)
+        self._last_sent = replace(last, phase=int(PhaseCode.DONE))
 
     def close(self) -> None:
         self.link.close()
@@ -249,8 +273,13 @@ class TroopRuntime:
         near = self._near
         for sysid in link.peer_ids():
             s = link.latest(sysid)
-            if s is None or stamp_ms - s.stamp_ms >= timeout_ms or s.stamp_ms >= expected:
-                continue  # not live, or in
+            if (
+                s is None
+                or stamp_ms - s.stamp_ms >= timeout_ms
+                or s.stamp_ms >= expected
+                or s.phase == _DONE
+            ):
+                continue  # not live, in, or left
             is_near_peer = near.get(sysid)
             if is_near_peer is None:
                 is_near_peer = near[sysid] = self._is_near(sysid, boundary)
@@ -298,7 +327,8 @@ class TroopRuntime:
             s = link.latest(sysid)
             if s is None:
                 continue
-            newest.append(s.stamp_ms)
+            if s.phase != _DONE:  # a peer that left is not waited for
+                newest.append(s.stamp_ms)
             if before is not None and s.stamp_ms >= before:
                 held_back = True
                 s = link.latest(sysid, before)
@@ -381,6 +411,7 @@ class TroopRuntime:
                 health=health,
                 spacing_m=float(m.spacing_m),
             )
+            self._last_sent = sample
             if self.far_every == 1:
                 self.link.publish(sample)
             else:

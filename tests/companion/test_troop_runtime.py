@@ -4,6 +4,8 @@ stamped before the tick."""
 
 from __future__ import annotations
 
+import dataclasses
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -40,7 +42,8 @@ class FakeLink:
         return 0
 
     def wait(self, timeout_s: float) -> None: ...
-    def publish(self, s: SwarmSample) -> None:
+    def publish(self, s: SwarmSample, skip: frozenset[int] = frozenset(),
+                heartbeat: bool = True) -> None:  # fmt: skip
         self.published.append(s)
 
     def peer_ids(self) -> list[int]:
@@ -196,3 +199,35 @@ def test_peers_are_looked_up_only_after_a_change_with_the_same_result(
     assert csv_changed == csv_every
     assert any("member 2 lost" in line for o in outs_every for line in o[3])
     assert lookups_changed < lookups_every / 2  # the look-ups were skipped
+
+
+def test_leaving_repeats_the_last_sample_with_phase_done(
+    runtime: tuple[TroopRuntime, FakeLink],
+) -> None:
+    rt, link = runtime
+    rt.leave()
+    assert link.published == []  # nothing sent yet: nothing to repeat
+    for k, t in enumerate((1000, 1020)):
+        rt.begin_tick(_tick(t, k))
+        rt.end_tick(_state([0.0, 0.0, -10.0], t), 7, 4)
+    rt.leave()
+    rt.leave()
+    assert [(s.stamp_ms, s.phase) for s in link.published] == [(1000, 7), (1000, 12)]
+    last, done = link.published
+    for f in dataclasses.fields(last):  # everything but the phase, as it was
+        a, b = getattr(last, f.name), getattr(done, f.name)
+        assert f.name == "phase" or np.array_equal(a, b), f.name
+
+
+@pytest.mark.parametrize(("phase", "timed_out"), [(12, 0), (7, 1)])
+def test_a_peer_that_left_is_not_waited_for(
+    runtime: tuple[TroopRuntime, FakeLink], phase: int, timed_out: int
+) -> None:
+    rt, link = runtime
+    s = dataclasses.replace(_sample(1, 1000, [-10.0, 10.0, -10.0], 5.0), phase=phase)
+    link.samples = {2: [s]}
+    t0 = time.monotonic()
+    rt.begin_tick(_tick(1120, 0))  # expects the peer's sample of 1100
+    waited_s = time.monotonic() - t0
+    assert rt.peer_waits_timed_out == timed_out
+    assert (waited_s < 0.2) is (timed_out == 0)
