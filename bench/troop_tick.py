@@ -93,11 +93,16 @@ class BenchLink:
         return 0
 
     def wait(self, timeout_s: float) -> None: ...
-    def publish(self, s: SwarmSample) -> None:
+    def publish(
+        self, s: SwarmSample, skip: frozenset[int] = frozenset(), heartbeat: bool = True
+    ) -> None:
         self.published += 1
 
     def peer_ids(self) -> list[int]:
         return self._table.peer_ids()
+
+    def newest(self) -> list[SwarmSample]:
+        return self._table.newest()
 
     def latest(self, sysid: int, before_stamp_ms: int | None = None) -> SwarmSample | None:
         return self._table.latest(sysid, before_stamp_ms)

@@ -106,6 +106,9 @@ class NullSwarmLink:
     def peer_ids(self) -> list[int]:
         return []
 
+    def newest(self) -> list[SwarmSample]:
+        return []
+
     def latest(self, sysid: int, before_stamp_ms: int | None = None) -> SwarmSample | None:
         return None
 
@@ -267,19 +270,13 @@ class TroopRuntime:
     def _far_missing(self, stamp_ms: int, expected: int, boundary: int, timeout_ms: float) -> bool:
         """Between boundaries: is a live peer's sample missing? A near peer's is due at
         ``expected``, a far one's at ``boundary`` [ms] (companion.formation.far_peers)."""
-        link = self.link
         if self._near_of != boundary:
             self._near, self._near_of = {}, boundary
         near = self._near
-        for sysid in link.peer_ids():
-            s = link.latest(sysid)
-            if (
-                s is None
-                or stamp_ms - s.stamp_ms >= timeout_ms
-                or s.stamp_ms >= expected
-                or s.phase == _DONE
-            ):
-                continue  # not live, in, or left
+        for s in self.link.newest():
+            if s.stamp_ms >= expected or stamp_ms - s.stamp_ms >= timeout_ms or s.phase == _DONE:
+                continue  # in, not live, or left
+            sysid = s.sysid
             is_near_peer = near.get(sysid)
             if is_near_peer is None:
                 is_near_peer = near[sysid] = self._is_near(sysid, boundary)
@@ -323,17 +320,15 @@ class TroopRuntime:
         claims: dict[int, SwarmSample] = {}  # member -> sample, in sysid order (the views')
         held_back = False
         newest = []
-        for sysid in link.peer_ids():
-            s = link.latest(sysid)
-            if s is None:
-                continue
+        for s in link.newest():
             if s.phase != _DONE:  # a peer that left is not waited for
                 newest.append(s.stamp_ms)
             if before is not None and s.stamp_ms >= before:
                 held_back = True
-                s = link.latest(sysid, before)
-                if s is None:
+                older = link.latest(s.sysid, before)
+                if older is None:
                     continue
+                s = older
             claims[s.member] = s
         newest.sort()
         self._newest_ms = newest

@@ -559,6 +559,10 @@ class SwarmLink:
         now = time.monotonic() if now_wall_s is None else now_wall_s
         return self._peers.age_s(sysid, now)
 
+    def newest(self) -> list[SwarmSample]:
+        """The newest sample of every peer heard, in sysid order."""
+        return self._peers.newest()
+
     def peer_ids(self) -> list[int]:
         """Sysids with at least one complete sample so far, sorted."""
         return self._peers.peer_ids()

@@ -76,6 +76,14 @@ class PeerTable:
         s = self.latest(sysid)
         return None if s is None else now_wall_s - s.received_wall_s
 
+    def newest(self) -> list[SwarmSample]:
+        """The newest sample of every peer, in sysid order (one call instead of
+        ``latest`` per peer)."""
+        if self._ids is None:
+            self._ids = sorted(self._history)
+        history = self._history
+        return [history[i][-1] for i in self._ids if history[i]]
+
     def peer_ids(self) -> list[int]:
         """Sysids with at least one sample, sorted (a new list each call)."""
         if self._ids is None:

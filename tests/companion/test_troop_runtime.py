@@ -49,6 +49,9 @@ class FakeLink:
     def peer_ids(self) -> list[int]:
         return sorted(self.samples)
 
+    def newest(self) -> list[SwarmSample]:
+        return [s for i in self.peer_ids() if (s := self.latest(i)) is not None]
+
     def latest(self, sysid: int, before_stamp_ms: int | None = None) -> SwarmSample | None:
         cands = [s for s in self.samples.get(sysid, [])
                  if before_stamp_ms is None or s.stamp_ms < before_stamp_ms]  # fmt: skip
