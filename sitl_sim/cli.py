@@ -264,7 +264,8 @@ def _main(argv: list[str] | None) -> int:
             f"{PROG}: stopped ({summary.reason or 'interrupted'}): "
             f"{summary.sim_time_s:.2f} s simulated in {wall:.2f} s wall "
             f"(x{summary.sim_time_s / max(wall, 1e-9):.1f}), "
-            f"{summary.contacts} collisions, {summary.lockstep_dropouts} lockstep drop-outs",
+            f"{summary.contacts} collisions, {summary.lockstep_dropouts} lockstep drop-outs"
+            + (f", {summary.lockstep_ended} companions ended" if summary.lockstep_ended else ""),
             flush=True,
         )
     return 0

@@ -43,6 +43,10 @@ Lockstep contract (for our companions; external tools should use realtime or spe
   dropped from lockstep (logged, STATUSTEXT); the world goes on and its vehicle
   meets the firmware's own offboard-loss failsafe in simulated time. It rejoins
   as soon as its stamp catches up with the current tick.
+- A participant whose companion sent HEARTBEAT with MAV_STATE_POWEROFF (what the
+  bundled companion sends as it ends) is dropped when it is next waited for,
+  without the timeout (logged, an INFO STATUSTEXT, counted as ``lockstep_ended``).
+  Once every participant has, the world stops advancing until one comes back.
 """
 
 from __future__ import annotations

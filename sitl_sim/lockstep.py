@@ -16,6 +16,10 @@ Rules:
   on the positions recorded, the ground-truth rows are written, and the tick's events
   are written in the order the one-step loop records them (``RunLog.hold_events``).
 - Each vehicle's messages are handled at its own time, before it moves, as before.
+- A participant whose companion said it powers off (HEARTBEAT MAV_STATE_POWEROFF, what
+  a companion sends as it ends) is dropped when it is waited for, without the timeout;
+  once every participant has, the world stops advancing until one comes back (no
+  free-running tail after a fleet has landed).
 
 Each vehicle's flight is the one-step loop's, to the bit, and so are its tlog, the
 ground-truth CSVs and events.jsonl (tests/sitl/test_lockstep_pipeline.py): inside the
@@ -189,8 +193,19 @@ class Pipeline:
                     and stamp >= now_ms
                 )
             ]
+            if len(group) < len(behind):  # a companion that said it ends is not waited for
+                waiting = [i for i in behind if i not in group]
+                if len(sitl._drop_powered_off(waiting)) < len(waiting):
+                    group = [i for i in behind if i in dropped or i in group]
             timeout = 0.0
-            if group:
+            if participants and participants <= dropped and all(
+                endpoints[i].client_powered_off for i in participants
+            ):  # every companion has ended: the world waits (for one to come back)
+                for ep in endpoints:  # what is queued (the "ended" texts) goes out
+                    ep.flush()
+                timeout = 0.1
+                last_advance = time.monotonic()
+            elif group:
                 self.step_group(group)
                 if len(group) == len(behind):
                     self.finish_tick()

@@ -71,10 +71,12 @@ class RunLog:
             self._events.write(line)
             return
         # the one-step loop's order: a frame's contacts (stamped at its end), then the
-        # lockstep's drop-outs at that tick boundary, then the next frame's firmware
-        # events vehicle by vehicle; within one of those, the order recorded
+        # lockstep's drop-outs at that tick boundary vehicle by vehicle (a companion that
+        # ended is dropped when its goodbye arrives: in any order), then the next
+        # frame's firmware events vehicle by vehicle; within one of those, the order
+        # recorded
         rank = _EVENT_RANK.get(kind, 2)
-        held.append((t_s, rank, (vehicle or 0) if rank == 2 else 0, len(held), line))
+        held.append((t_s, rank, (vehicle or 0) if rank != 0 else 0, len(held), line))
 
     def hold_events(self) -> None:
         """From now on keep events back until :meth:`release_events` (the pipelined

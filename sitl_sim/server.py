@@ -108,6 +108,8 @@ class RunSummary:
     frames: int = 0
     contacts: int = 0
     lockstep_dropouts: int = 0
+    lockstep_ended: int = 0
+    """participants no longer waited for because their companion said it powers off"""
     reason: str = ""
 
     @property
@@ -396,6 +398,7 @@ class Sitl:
                     and stamp >= now_ms
                 )
             ]
+            waiting = self._drop_powered_off(waiting)
             if not waiting:
                 return
             remaining = deadline_s - time.monotonic()
@@ -410,14 +413,31 @@ class Sitl:
                 ep.poll(self.now_s)
 
     def _drop(self, i: int) -> None:
-        """Participant i was silent for the lockstep timeout: the world goes on without it."""
+        """Participant i was silent for the lockstep timeout, or said it powers off: the
+        world goes on without it."""
         self.dropped.add(i)
-        stamp = self.endpoints[i].last_setpoint_time_boot_ms
+        ep = self.endpoints[i]
+        stamp = ep.last_setpoint_time_boot_ms
         self._drop_stamp[i] = -1 if stamp is None else stamp
-        self.summary.lockstep_dropouts += 1
-        text = "Lockstep: companion silent, continuing without it"
-        self.endpoints[i].send_statustext(Severity.WARNING, text, self.now_s)
+        if ep.client_powered_off:  # it said goodbye: the usual end, not a fault
+            self.summary.lockstep_ended += 1
+            severity, text = Severity.INFO, "Lockstep: companion ended, no longer waited for"
+        else:
+            self.summary.lockstep_dropouts += 1
+            severity, text = Severity.WARNING, "Lockstep: companion silent, continuing without it"
+        ep.send_statustext(severity, text, self.now_s)
         self.log.event(self.now_s, i, "lockstep", text)
+
+    def _drop_powered_off(self, waiting: list[int]) -> list[int]:
+        """Drop the participants of ``waiting`` whose companion said it powers off (no
+        timeout for them: they will not answer); the others, still waited for."""
+        still = []
+        for i in waiting:
+            if self.endpoints[i].client_powered_off:
+                self._drop(i)
+            else:
+                still.append(i)
+        return still
 
     def _rejoin_returned(self) -> None:
         """Dropped participants that sent a set-point newer than their last one when

@@ -149,6 +149,11 @@ class AutopilotLink(Protocol):
         """Our HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER); the runtime calls it at 1 Hz."""
         ...
 
+    def send_poweroff(self) -> None:
+        """Our last HEARTBEAT, MAV_STATE_POWEROFF: the companion is ending (a lockstep SITL
+        stops waiting for its set-points at once; an autopilot only notes it)."""
+        ...
+
     def get_param(self, name: str, timeout_s: float = 3.0) -> float | None:
         """Read a parameter (blocking; None when it does not answer)."""
         ...

@@ -531,6 +531,9 @@ class MavsdkLink:
     def send_heartbeat(self) -> None:
         """Nothing: MAVSDK sends our HEARTBEAT at 1 Hz (and first, on ``udpout``)."""
 
+    def send_poweroff(self) -> None:
+        """Nothing: MAVSDK owns our HEARTBEAT (a lockstep SITL drops us on its timeout)."""
+
     # --- parameters (blocking in MAVSDK: on the worker, bounded) ------------------------
 
     def _blocking(self, fn: Callable[[], Any], timeout_s: float) -> Any:

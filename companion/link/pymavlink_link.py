@@ -116,6 +116,7 @@ MAV_CMD_REQUEST_MESSAGE = 512
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
+MAV_STATE_POWEROFF = 7
 MAVLINK_MSG_ID_RADIO_STATUS = 109
 SIGNING_LINK_ID = 0
 MAV_PARAM_TYPE_INT32 = 6
@@ -463,6 +464,12 @@ class PymavlinkLink:
     def send_heartbeat(self) -> None:
         self._mav().heartbeat_send(
             MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE
+        )
+
+    def send_poweroff(self) -> None:
+        """HEARTBEAT with MAV_STATE_POWEROFF (see AutopilotLink.send_poweroff)."""
+        self._mav().heartbeat_send(
+            MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_POWEROFF
         )
 
     def send_attitude(self, cmd: AttitudeCommand) -> None:

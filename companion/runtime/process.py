@@ -13,6 +13,7 @@ whatever happens; an unexpected exception is logged with its traceback in
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import sys
 import time
@@ -293,6 +294,8 @@ def run_flight(
             troop.leave()
             logs.info["troop"] = troop.summary()
             troop.close()
+        with contextlib.suppress(Exception):  # not connected, or gone: nobody to tell
+            link.send_poweroff()
         link.close()
         summary = logs.write_summary(int(code), reason, t_end)
         logs.event(None, f"logs: {run_dir} ({summary.name}, loop.csv, {link_log})")

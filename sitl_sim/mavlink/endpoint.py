@@ -259,6 +259,9 @@ class VehicleEndpoint:
         """(sysid, compid) -> last HEARTBEAT heard from that client"""
         self.last_setpoint_time_boot_ms: int | None = None
         """time_boot_ms of the newest SET_ATTITUDE_TARGET for us (lockstep) [ms]"""
+        self.client_powered_off = False
+        """the API link's last client HEARTBEAT said MAV_STATE_POWEROFF (a companion that
+        ends says so: lockstep stops waiting for it at once)"""
         self.last_setpoint_wall_s: float | None = None
         """time.monotonic() when it arrived [s]"""
         self.last_setpoint_now_s: float | None = None

@@ -23,7 +23,8 @@ from, within the same ``poll`` call:
 - MISSION_REQUEST_LIST -> MISSION_COUNT 0 (types 0/1/2); MISSION_CLEAR_ALL -> ACK;
   a MISSION_COUNT upload -> MISSION_ACK (accepted for 0 items, NO_SPACE otherwise).
 - SETUP_SIGNING (256) for us: new key, or all-zero key and timestamp = off.
-- HEARTBEAT: client bookkeeping.
+- HEARTBEAT: client bookkeeping; MAV_STATE_POWEROFF on the API link marks the companion
+  as ending (``client_powered_off``: lockstep stops waiting for it).
 """
 
 from __future__ import annotations
@@ -153,6 +154,10 @@ def _param_name(raw: object) -> str:
     return str(raw)
 
 
+MAV_STATE_POWEROFF = mavlink2.MAV_STATE_POWEROFF
+"""HEARTBEAT.system_status of a client that is shutting down (7)."""
+
+
 class MessageHandlers:
     """Dispatch table from message id to handler, bound to one endpoint."""
 
@@ -202,6 +207,8 @@ class MessageHandlers:
         self.ep.clients[key] = ClientInfo(
             link.name, int(msg.type), int(msg.autopilot), now_s, time.monotonic()
         )
+        if link.name == "api":  # the companion's link: is it ending?
+            self.ep.client_powered_off = int(msg.system_status) == MAV_STATE_POWEROFF
 
     def _command_long(self, link: Link, msg: mavlink2.MAVLink_message, now_s: float) -> None:
         if not self._for_us(msg.target_system, msg.target_component):

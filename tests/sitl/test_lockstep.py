@@ -144,6 +144,34 @@ def test_a_silent_client_is_dropped_and_its_vehicle_fails_safe(sitl_process, tmp
     assert fs and 4.0 <= fs[0]["t_s"] <= 4.01, fs
 
 
+def test_a_client_that_powers_off_is_not_waited_for(sitl_process, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """HEARTBEAT MAV_STATE_POWEROFF (what a companion sends as it ends): no lockstep
+    timeout for it, an INFO text instead of the drop-out warning, and with every
+    participant ended the world stops advancing (no free-running tail)."""
+    sim: SitlProcess = sitl_process(
+        "--quiet", "--clock", "lockstep", "--lockstep-timeout", "5",
+        "--log-dir", str(tmp_path / "log"),
+    )  # fmt: skip
+    client = LockstepClient(links_for(sim.offset, 1), climb_and_tilt_script)
+    v = client.vehicles[0]
+    try:
+        assert client.run(2000, wall_timeout_s=30.0)
+        v.link.send(v.link.mav.heartbeat_encode(18, 8, 0, 0, mavlink2.MAV_STATE_POWEROFF))
+        t0 = time.monotonic()
+        ended = "Lockstep: companion ended, no longer waited for"
+        assert client.pump(3.0, answer=False, stop=lambda: any(t == ended for _, t in v.texts))
+        assert time.monotonic() - t0 < 2.0  # not the 5 s timeout
+        client.pump(0.5, answer=False)
+        stamp = v.newest_ms
+        client.pump(1.0, answer=False)
+        assert v.newest_ms == stamp, "the world ran on with every companion ended"
+    finally:
+        client.close()
+        sim.stop()
+    events = [e for e in _events(tmp_path / "log") if e["kind"] == "lockstep"]
+    assert [e["text"] for e in events] == [ended]
+
+
 def test_a_dropped_client_rejoins_when_it_answers_again(sitl_process) -> None:  # type: ignore[no-untyped-def]
     sim: SitlProcess = sitl_process("--quiet", "--clock", "lockstep", "--lockstep-timeout", "1")
     client = LockstepClient(links_for(sim.offset, 1), climb_and_tilt_script)

@@ -198,12 +198,13 @@ def test_pipelined_lockstep_flies_as_the_one_step_loop(tmp_path: Path, period_ms
 
 def test_held_events_come_out_in_the_one_step_order(tmp_path: Path) -> None:
     """At one time: contacts (stamped at a frame's end), then the lockstep's drop-outs at
-    that tick boundary, then the next frame's firmware events vehicle by vehicle; contacts
-    and drop-outs keep the order recorded (a contact's pair order is the kernel's)."""
+    that tick boundary vehicle by vehicle (an ended companion's is recorded when its
+    goodbye arrives), then the next frame's firmware events vehicle by vehicle; contacts
+    keep the order recorded (a contact's pair order is the kernel's)."""
     one_step_order = [
         (0.02, 0, "statustext", "a"), (0.02, 1, "statustext", "b"),
         (0.04, 2, "collision", "c"), (0.04, 0, "collision", "d"),
-        (0.04, 3, "lockstep", "e"), (0.04, 1, "lockstep", "f"),
+        (0.04, 1, "lockstep", "e"), (0.04, 3, "lockstep", "f"),
         (0.04, 0, "statustext", "g"), (0.04, 2, "statustext", "h"),
         (0.044, 1, "statustext", "i"),
     ]  # fmt: skip
@@ -211,9 +212,9 @@ def test_held_events_come_out_in_the_one_step_order(tmp_path: Path) -> None:
     for _ in range(20):
         recorded = one_step_order[:]
         rng.shuffle(recorded)
-        fixed = iter([e for e in one_step_order if e[2] != "statustext"])
-        # contacts and drop-outs are recorded in their own order, wherever they fall
-        recorded = [next(fixed) if e[2] != "statustext" else e for e in recorded]
+        fixed = iter([e for e in one_step_order if e[2] == "collision"])
+        # contacts are recorded in their own order, wherever they fall
+        recorded = [next(fixed) if e[2] == "collision" else e for e in recorded]
         log = RunLog(tmp_path, 4)
         log.hold_events()
         for t, v, kind, text in recorded:
