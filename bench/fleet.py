@@ -8,7 +8,8 @@ Prints (issue 7, item 5):
     + 3 companions + swarm links) and in flight (the SITL's own loop factor: from the
     world's start, once every companion has sent its first setpoint, to its stop);
 (b) the largest fleet that holds at least 1.0x real time: a hover mission (diamond shape,
-    15 m spacing, 20 s hover) for N = 3, 5, 8, 12, 16, 20, 24, 32, ... vehicles in
+    15 m spacing, 20 s hover; far peers beyond ``--far-peer-m`` at 2 Hz, docs/swarm.md)
+    for N = 3, 5, 8, 12, 16, 20, 24, 28, 32, 36, 40, 44, 50 vehicles in
     lockstep, one companion process per vehicle with the SITL's full default telemetry;
     the last N whose in-flight factor is >= 1 (lockstep runs as fast as the processes
     allow, so >= 1 means the fleet can keep up with the wall clock once flying; start-up
@@ -211,8 +212,8 @@ def main() -> int:
         if args.part in ("a", "all"):
             rss_peaks += part_a(tmpd, 1 if args.quick else args.repeats)
         if args.part in ("b", "all"):
-            sizes = [3, 8] if args.quick else [n for n in (3, 5, 8, 12, 16, 20, 24, 32, 40, 50)
-                                               if n <= args.max_vehicles]  # fmt: skip
+            every = (3, 5, 8, 12, 16, 20, 24, 28, 32, 36, 40, 44, 50)
+            sizes = [3, 8] if args.quick else [n for n in every if n <= args.max_vehicles]
             sizes = args.sizes or sizes
             rss_peaks += part_b(tmpd, sizes, args.far_peer_m)
     peaks = sorted(rss_peaks)

@@ -79,19 +79,29 @@ def free_port_offset(n: int, first: int = 0) -> int:
     return offset
 
 
+def api_remote_base(n: int) -> int:
+    """Where vehicle i's API link sends until its companion contacts it: PX4's 14540 + i
+    up to 40 vehicles; beyond, 14540 + 40 would be vehicle 0's 14580, so the ports right
+    after the API local ones (14580 + n + i; a mission has at most 64 vehicles, so they
+    stay inside the block)."""
+    return API_REMOTE if n <= 40 else API_LOCAL + n
+
+
 def lease_port_offset(n: int, first: int = 0) -> tuple[int, PortLease]:
     """The first ``--port-offset`` (multiple of PORT_BLOCK) whose ports are all free now,
     with its lease held, so that a second launcher planning at the same moment takes
     the next block.
 
-    Vehicle i uses API 14580+i (SITL), 14540+i (companion side), GCS 18570+i; one GCS
-    port 14550. With more than 10 vehicles 14540 + i would reach 14550, so the GCS link
-    is turned off for such fleets (see :func:`prepare_run`).
+    Vehicle i uses API 14580+i (SITL), 14540+i (companion side; beyond 40 vehicles
+    :func:`api_remote_base`), GCS 18570+i; one GCS port 14550. With more than 10
+    vehicles 14540 + i would reach 14550, so the GCS link is turned off for such fleets
+    (see :func:`prepare_run`).
     """
+    remote = api_remote_base(n)
     for offset in range(first, 50000 - 20000, PORT_BLOCK):
         ports = [GCS_REMOTE + offset]
         for i in range(n):
-            ports += [API_LOCAL + offset + i, API_REMOTE + offset + i, GCS_LOCAL + offset + i]
+            ports += [API_LOCAL + offset + i, remote + offset + i, GCS_LOCAL + offset + i]
         if max(ports) >= 65536:
             break
         lease = PortLease.take(f"offset-{offset}")
@@ -253,6 +263,8 @@ def prepare_run(
         sitl_cmd += ["--speedup", f"{clock.factor:g}"]
     if clock.kind == "lockstep":
         sitl_cmd += ["--lockstep-timeout", f"{LOCKSTEP_DROP_S:g}"]
+    if api_remote_base(n) != API_REMOTE:
+        sitl_cmd += ["--api-remote-base", str(api_remote_base(n))]
     if n > 10 or not gcs:
         # no GCS listens in a fleet run unless asked (--gcs): half the telemetry to encode;
         # beyond 10 vehicles 14540 + i would reach the GCS port 14550 anyway

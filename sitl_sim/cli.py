@@ -133,6 +133,14 @@ def _parser() -> argparse.ArgumentParser:
         default=0,
         help="add this to every port (run several SITLs side by side)",
     )
+    p.add_argument(
+        "--api-remote-base",
+        type=int,
+        default=14540,
+        metavar="PORT",
+        help="vehicle i's API link sends to PORT + i until a client contacts it (default "
+        "14540, PX4's; more than 40 vehicles need another, as 14540 + 40 is 14580)",
+    )
     p.add_argument("--no-gcs-link", action="store_true", help="API links only")
     p.add_argument(
         "--signing-key", type=Path, help="MAVLink 2 signing key file (64 hex chars or a passphrase)"
@@ -191,7 +199,8 @@ def _config(args: argparse.Namespace) -> SitlConfig:
         raise ConfigError("<arguments>", "--duration", args.duration, "must be > 0 s")
     off = args.port_offset
     ports = PortPlan(
-        api_local_base=14580 + off, api_remote_base=14540 + off, gcs_local_base=18570 + off,
+        api_local_base=14580 + off, api_remote_base=args.api_remote_base + off,
+        gcs_local_base=18570 + off,
         gcs_remote_port=14550 + off, bind_host=args.host, remote_host=args.host,
         gcs_link=not args.no_gcs_link,
     )  # fmt: skip

@@ -198,8 +198,10 @@ class Pipeline:
                 if len(sitl._drop_powered_off(waiting)) < len(waiting):
                     group = [i for i in behind if i in dropped or i in group]
             timeout = 0.0
-            if participants and participants <= dropped and all(
-                endpoints[i].client_powered_off for i in participants
+            if (
+                participants
+                and participants <= dropped
+                and all(endpoints[i].client_powered_off for i in participants)
             ):  # every companion has ended: the world waits (for one to come back)
                 for ep in endpoints:  # what is queued (the "ended" texts) goes out
                     ep.flush()

@@ -14,6 +14,8 @@ import pytest
 
 from fleet.cli import main as fleet_main
 from fleet.setup import API_LOCAL, ClockChoice, free_port_offset, lease_port_offset, prepare_run
+from sitl_sim.mavlink.endpoint import PortPlan, check_fleet_ports
+from tests.troop_missions import straight_troop
 from uavcore.localhost import PortLease, udp_port_free
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -153,3 +155,23 @@ def test_companions_start_nicer_than_the_world(tmp_path: Path) -> None:
     base, low = (int((tmp_path / f).read_text()) for f in ("a.out", "b.out"))
     assert base == os.nice(0)
     assert low == min(base + MEMBER_NICE, 19)
+
+
+@pytest.mark.parametrize("n", [40, 41, 64])
+def test_fleets_beyond_40_vehicles_get_api_ports_that_do_not_collide(
+    tmp_path: Path, n: int
+) -> None:
+    mission = tmp_path / "m.toml"
+    mission.write_text(straight_troop("big", vehicles=n, shape="line", spacing_m=15.0))
+    plan = prepare_run(mission, tmp_path / "run", ClockChoice("lockstep"))
+    cmd = plan.sitl_cmd
+    base = int(cmd[cmd.index("--api-remote-base") + 1]) if "--api-remote-base" in cmd else 14540
+    assert base == (14540 if n <= 40 else 14580 + n)
+    off = plan.port_offset
+    check_fleet_ports(n, PortPlan(api_local_base=14580 + off, api_remote_base=base + off,
+                                  gcs_link=False))  # fmt: skip
+    if n > 40:  # PX4's 14540 + i would reach vehicle 0's 14580
+        with pytest.raises(ValueError, match="is also vehicle 0 API local"):
+            check_fleet_ports(n, PortPlan(gcs_link=False))
+    last = (tmp_path / "run" / f"member{n - 1}.toml").read_text()
+    assert f"udpout:127.0.0.1:{API_LOCAL + off + n - 1}" in last
