@@ -58,7 +58,8 @@ def test_gains_from_poles_places_poles(wn: float, zeta: float, p: float) -> None
     g = bs.gains_from_poles(wn, zeta, p)
     if p > 0:
         want = [2 * zeta * wn + p, wn * wn + 2 * zeta * wn * p, wn * wn * p]
-        np.testing.assert_allclose([g.kd, g.kp, g.ki], want, rtol=1e-9)
+        # atol: a subnormal p (hypothesis draws 5e-324) rounds ki by a whole ulp
+        np.testing.assert_allclose([g.kd, g.kp, g.ki], want, rtol=1e-9, atol=1e-300)
     else:
         np.testing.assert_allclose(
             [g.kd, g.kp, g.ki], [2 * zeta * wn, wn * wn, 0.0], rtol=1e-9, atol=1e-12
