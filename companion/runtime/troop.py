@@ -449,13 +449,10 @@ class TroopRuntime:
         speed-up: the first in a new far slot of autopilot time; wall clock: every
         ``far_every``-th publish."""
         if self.stamp_ages:
-            if self.lockstep:
-                return tick.stamp_ms % self.far_period_ms == 0
-            slot = tick.stamp_ms // self.far_period_ms
-            if slot == self._last_far_slot:
-                return False
-            self._last_far_slot = slot
-            return True
+            first, self._last_far_slot = _first_in_slot(
+                tick.stamp_ms, self.far_period_ms, self.lockstep, self._last_far_slot
+            )
+            return first
         self._publishes += 1
         return (self._publishes - 1) % self.far_every == 0
 
@@ -485,13 +482,10 @@ class TroopRuntime:
         """Publish now? Lockstep: at stamps on the period grid; speed-up: once per period
         of autopilot time; wall clock: once per period of wall time."""
         if self.stamp_ages:
-            if self.lockstep:
-                return tick.stamp_ms % self.period_ms == 0
-            slot = tick.stamp_ms // self.period_ms
-            if slot == self._last_slot:
-                return False
-            self._last_slot = slot
-            return True
+            first, self._last_slot = _first_in_slot(
+                tick.stamp_ms, self.period_ms, self.lockstep, self._last_slot
+            )
+            return first
         now = time.monotonic()
         if now < self._next_publish_wall:
             return False
@@ -512,6 +506,18 @@ class TroopRuntime:
             "commands_refused": self.commands_refused,
             "link": dict(self.link.counters),
         }
+
+
+def _first_in_slot(
+    stamp_ms: int, period_ms: int, lockstep: bool, last_slot: int | None
+) -> tuple[bool, int | None]:
+    """(is the tick at ``stamp_ms`` the first of its ``period_ms`` slot of autopilot
+    time?, the slot to remember). Lockstep: a tick on the grid (every member alike);
+    speed-up: the first tick seen in a new slot."""
+    if lockstep:
+        return stamp_ms % period_ms == 0, last_slot
+    slot = stamp_ms // period_ms
+    return slot != last_slot, slot
 
 
 def _boundary_state(s: SwarmSample) -> BoundaryState:

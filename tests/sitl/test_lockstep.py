@@ -107,13 +107,19 @@ def test_world_does_not_advance_while_the_client_is_silent(sitl_process) -> None
         client.close()
 
 
-def test_a_silent_client_is_dropped_and_its_vehicle_fails_safe(sitl_process, tmp_path) -> None:  # type: ignore[no-untyped-def]
+def _one_logged_client(sitl_process, log_dir: Path, timeout_s: float):  # type: ignore[no-untyped-def]
+    """A lockstep SITL (``--lockstep-timeout timeout_s``, logs in ``log_dir``) and one
+    client on the climb-and-tilt script: (sim, client, its vehicle)."""
     sim: SitlProcess = sitl_process(
-        "--quiet", "--clock", "lockstep", "--lockstep-timeout", "1",
-        "--log-dir", str(tmp_path / "log"),
+        "--quiet", "--clock", "lockstep", "--lockstep-timeout", f"{timeout_s:g}",
+        "--log-dir", str(log_dir),
     )  # fmt: skip
     client = LockstepClient(links_for(sim.offset, 1), climb_and_tilt_script)
-    v = client.vehicles[0]
+    return sim, client, client.vehicles[0]
+
+
+def test_a_silent_client_is_dropped_and_its_vehicle_fails_safe(sitl_process, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    sim, client, v = _one_logged_client(sitl_process, tmp_path / "log", 1.0)
     try:
         assert client.run(3000, wall_timeout_s=30.0)
         assert v.latest["HEARTBEAT"].custom_mode == PX4_OFFBOARD_MODE
@@ -148,12 +154,7 @@ def test_a_client_that_powers_off_is_not_waited_for(sitl_process, tmp_path) -> N
     """HEARTBEAT MAV_STATE_POWEROFF (what a companion sends as it ends): no lockstep
     timeout for it, an INFO text instead of the drop-out warning, and with every
     participant ended the world stops advancing (no free-running tail)."""
-    sim: SitlProcess = sitl_process(
-        "--quiet", "--clock", "lockstep", "--lockstep-timeout", "5",
-        "--log-dir", str(tmp_path / "log"),
-    )  # fmt: skip
-    client = LockstepClient(links_for(sim.offset, 1), climb_and_tilt_script)
-    v = client.vehicles[0]
+    sim, client, v = _one_logged_client(sitl_process, tmp_path / "log", 5.0)
     try:
         assert client.run(2000, wall_timeout_s=30.0)
         v.link.send(v.link.mav.heartbeat_encode(18, 8, 0, 0, mavlink2.MAV_STATE_POWEROFF))
