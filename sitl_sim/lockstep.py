@@ -18,8 +18,10 @@ Rules:
 - Each vehicle's messages are handled at its own time, before it moves, as before.
 - A participant whose companion said it powers off (HEARTBEAT MAV_STATE_POWEROFF, what
   a companion sends as it ends) is dropped when it is waited for, without the timeout;
-  once every participant has, the world stops advancing until one comes back (no
-  free-running tail after a fleet has landed).
+  once every participant has, the world flies the tick in flight for every vehicle
+  (some ended ones may have flown it already: the end does not depend on when the
+  goodbyes arrived) and stops advancing until one comes back (no free-running tail
+  after a fleet has landed).
 
 Each vehicle's flight is the one-step loop's, to the bit, and so are its tlog, the
 ground-truth CSVs and events.jsonl (tests/sitl/test_lockstep_pipeline.py): inside the
@@ -178,6 +180,7 @@ class Pipeline:
         duration_s = sitl.cfg.duration_s
         last_advance = time.monotonic()
         next_progress = last_advance + progress_period_s
+        settled = False  # every companion ended, and the world flew its tick in flight
         while duration_s is None or sitl.now_s < duration_s - 1e-9:
             sitl._rejoin_returned()
             w = self.world_tick
@@ -203,11 +206,17 @@ class Pipeline:
                 and participants <= dropped
                 and all(endpoints[i].client_powered_off for i in participants)
             ):  # every companion has ended: the world waits (for one to come back)
+                if not settled:  # first the tick in flight, for every vehicle: the
+                    # ended ones that flew it early do not make the end depend on timing
+                    self.step_group(behind)
+                    self.finish_tick()
+                    settled = True
                 for ep in endpoints:  # what is queued (the "ended" texts) goes out
                     ep.flush()
                 timeout = 0.1
                 last_advance = time.monotonic()
             elif group:
+                settled = False
                 self.step_group(group)
                 if len(group) == len(behind):
                     self.finish_tick()

@@ -124,6 +124,11 @@ def test_lockstep_runs_repeat(tmp_path: Path) -> None:
     ta, pa = truth(a, 3)
     tb, pb = truth(b, 3)
     assert np.array_equal(ta, tb) and np.array_equal(pa, pb)
+    # to the end, after the companions said goodbye: the SITL's whole logs, byte for byte
+    for name in ["events.jsonl"] + [
+        f"vehicle{i}.{ext}" for i in range(3) for ext in ("csv", "tlog")
+    ]:
+        assert (a / "sitl" / name).read_bytes() == (b / "sitl" / name).read_bytes(), name
 
 
 def test_five_vehicle_shape_change(tmp_path: Path) -> None:
