@@ -20,7 +20,9 @@ the wait is only for the loopback delivery: every member sees the same samples a
 same ticks and a lockstep run repeats. A member whose companion ends repeats its last
 sample with phase DONE (:meth:`TroopRuntime.leave`); a peer whose newest sample says
 DONE is not waited for (before, each of the last ticks waited the whole
-``LOCKSTEP_WAIT_S`` for it until it was ``leader_timeout_s`` old). Far peers
+``LOCKSTEP_WAIT_S`` for it until it was ``leader_timeout_s`` old). A peer that a wait
+timed out on (a crashed companion says no goodbye) is not waited for again until it
+publishes a newer sample (``_stall``). Far peers
 (companion.formation.far_peers) are waited for only at their periods' boundaries. With
 ``clock = "wall"`` (the field: separate autopilot clocks) the newest sample is used and
 its age is measured on the receive time (``time.monotonic()``).
@@ -183,8 +185,11 @@ class TroopRuntime:
         self.commands_refused = 0
         self.samples_sent = 0
         self.peer_waits_timed_out = 0
-        self._last_sent: SwarmSample | None = None
         """lockstep ticks that went on without a live peer's sample (LOCKSTEP_WAIT_S)"""
+        self._stalled: dict[int, int] = {}
+        """sysid -> the newest stamp [ms] of a peer whose sample a wait timed out on; not
+        waited for again until it publishes a newer one (``_wait_for_peers``)"""
+        self._last_sent: SwarmSample | None = None
         self._view_sample: dict[int, SwarmSample] = {}  # member -> sample of its view
         self._view_time = np.zeros(MEMBER_IDS)  # stamp_ms, or received_wall_s (wall clock)
         self._newest_ms: list[int] = []  # the peers' newest stamps [ms], sorted
@@ -264,8 +269,33 @@ class TroopRuntime:
                 return
             if remaining <= 0.0:
                 self.peer_waits_timed_out += 1
+                self._stall(tick, expected, boundary, timeout_ms)
                 return
             self.link.wait(min(remaining, 0.02))
+
+    def _stall(self, tick: Tick, expected: int, boundary: int, timeout_ms: float) -> None:
+        """A wait timed out: the live peers still missing are not waited for again until
+        they publish a newer sample. A crashed companion says no goodbye, and would
+        otherwise cost ``LOCKSTEP_WAIT_S`` at every tick until its samples are
+        ``leader_timeout_s`` old (up to 12 s of wall time per member); a peer that was
+        only slow is waited for again from its next sample on."""
+        for s in self.link.newest():
+            if s.stamp_ms >= expected or s.phase == _DONE or s.sysid in self._stalled:
+                continue
+            if tick.stamp_ms - s.stamp_ms >= timeout_ms:
+                continue  # not live: not waited for anyway
+            if expected != boundary and s.stamp_ms >= boundary:
+                near = self._near.get(s.sysid) if self._near_of == boundary else None
+                if not (self._is_near(s.sysid, boundary) if near is None else near):
+                    continue  # a far peer, in: it sent only the boundary's
+            self._stalled[s.sysid] = s.stamp_ms
+            self.logs.event(
+                tick.t_s,
+                f"swarm: no sample from sysid {s.sysid} (member {s.member}) newer than "
+                f"{s.stamp_ms} ms after {LOCKSTEP_WAIT_S:.2f} s of waiting; not waited "
+                f"for until it publishes again",
+            )
+        self._scanned_rx = None  # the next look-up leaves the stalled peers out
 
     def _far_missing(self, stamp_ms: int, expected: int, boundary: int, timeout_ms: float) -> bool:
         """Between boundaries: is a live peer's sample missing? A near peer's is due at
@@ -276,6 +306,8 @@ class TroopRuntime:
         for s in self.link.newest():
             if s.stamp_ms >= expected or stamp_ms - s.stamp_ms >= timeout_ms or s.phase == _DONE:
                 continue  # in, not live, or left
+            if self._stalled and self._stalled.get(s.sysid) == s.stamp_ms:
+                continue  # stalled (_stall)
             sysid = s.sysid
             is_near_peer = near.get(sysid)
             if is_near_peer is None:
@@ -320,8 +352,18 @@ class TroopRuntime:
         claims: dict[int, SwarmSample] = {}  # member -> sample, in sysid order (the views')
         held_back = False
         newest = []
+        stalled = self._stalled
         for s in link.newest():
-            if s.phase != _DONE:  # a peer that left is not waited for
+            if stalled and s.sysid in stalled:
+                if stalled[s.sysid] == s.stamp_ms:
+                    s_waited = False  # stalled (_stall): not waited for
+                else:
+                    del stalled[s.sysid]  # it publishes again
+                    self.logs.event(tick.t_s, f"swarm: sysid {s.sysid} publishes again")
+                    s_waited = s.phase != _DONE
+            else:
+                s_waited = s.phase != _DONE  # a peer that left is not waited for
+            if s_waited:
                 newest.append(s.stamp_ms)
             if before is not None and s.stamp_ms >= before:
                 held_back = True

@@ -234,3 +234,26 @@ def test_a_peer_that_left_is_not_waited_for(
     waited_s = time.monotonic() - t0
     assert rt.peer_waits_timed_out == timed_out
     assert (waited_s < 0.2) is (timed_out == 0)
+
+
+def test_a_peer_a_wait_timed_out_on_is_waited_for_again_only_when_it_publishes(
+    runtime: tuple[TroopRuntime, FakeLink], tmp_path: Path
+) -> None:
+    rt, link = runtime
+    link.samples = {2: [_sample(1, 1000, [-10.0, 10.0, -10.0], 5.0)]}  # then silent
+    waited_s = []
+    for k, t in enumerate((1120, 1140, 1160)):  # each expects the peer's sample of 1100
+        t0 = time.monotonic()
+        rt.begin_tick(_tick(t, k))
+        waited_s.append(time.monotonic() - t0)
+    assert rt.peer_waits_timed_out == 1
+    assert waited_s[0] >= troop.LOCKSTEP_WAIT_S and max(waited_s[1:]) < 0.1, waited_s
+    link.samples[2].append(_sample(1, 1100, [-10.0, 10.0, -10.0], 5.1))  # it is back
+    rt.begin_tick(_tick(1180, 3))
+    assert rt.peer_waits_timed_out == 1  # its sample of 1100 is in
+    rt.begin_tick(_tick(1220, 4))  # expects the sample of 1200: waited for again
+    assert rt.peer_waits_timed_out == 2
+    rt.logs.close()
+    events = (tmp_path / "events.log").read_text()
+    assert events.count("swarm: no sample from sysid 2 (member 1) newer than 1000 ms") == 1
+    assert "swarm: sysid 2 publishes again" in events

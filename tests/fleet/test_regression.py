@@ -156,6 +156,10 @@ def test_follower_crash_others_keep_clear(tmp_path: Path) -> None:
     assert failsafe and failsafe[0]["t_s"] >= 25.0, "vehicle 2's autopilot did not fail safe"
     others = [e for e in events if e.get("vehicle") in (0, 1) and "offboard lost" in e["text"]]
     assert not others  # the others kept flying under their companions
+    for m in (0, 1):  # they waited for the crashed peer's samples once, not at every tick
+        summary = json.loads((out / f"member{m}" / "summary.json").read_text())
+        assert 1 <= summary["troop"]["peer_waits_timed_out"] <= 3, summary["troop"]
+        assert "(member 2)" in (out / f"member{m}" / "events.log").read_text()
     _, pos = truth(out, 3)
     assert min_distance_m(pos) >= 10.0
     assert not collisions(out)
