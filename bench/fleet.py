@@ -166,21 +166,30 @@ def one_run(
 
 
 def sitl_end(run_dir: Path) -> tuple[float, float]:
-    """(simulated s, in-flight factor) from the SITL's end line: its loop from the world's
-    start (every companion has sent its first setpoint) to its stop, start-up excluded.
+    """(simulated s, in-flight factor) from the SITL's end line. In flight: its loop from
+    the world's start (every companion has sent its first setpoint) to its stop, the
+    lockstep wait for the companions' start-up excluded (the line's "flew at x", printed
+    since session 7; before, the factor of the whole SITL run, that wait included: up to
+    ~10 s at 40 vehicles). The real-time clock has no such wait: the whole SITL run.
     (0, 0) when the line is missing. The launcher's progress lines come every 2 s of wall
     time, so at x10 they lag the end by up to 20 simulated seconds: not used here."""
     try:
-        found = _SITL_END.findall((run_dir / "sitl.out").read_text(errors="replace"))
+        text = (run_dir / "sitl.out").read_text(errors="replace")
     except OSError:
         return 0.0, 0.0
+    found = _SITL_END.findall(text)
     if not found:
         return 0.0, 0.0
     sim_s, wall_s, _ = (float(v) for v in found[-1])  # the printed factor has one decimal
+    flew = _SITL_FLEW.findall(text)
+    if flew:
+        return sim_s, float(flew[-1])
     return sim_s, sim_s / wall_s if wall_s > 0 else 0.0
 
 
 _SITL_END = re.compile(r"([0-9.]+) s simulated in ([0-9.]+) s wall \(x([0-9.]+)\)")
+_SITL_FLEW = re.compile(r"the world started after [0-9.]+ s of waiting for every first "
+                        r"set-point, then flew at x([0-9.]+)")  # fmt: skip
 
 
 def main() -> int:

@@ -274,7 +274,13 @@ def _main(argv: list[str] | None) -> int:
             f"{summary.sim_time_s:.2f} s simulated in {wall:.2f} s wall "
             f"(x{summary.sim_time_s / max(wall, 1e-9):.1f}), "
             f"{summary.contacts} collisions, {summary.lockstep_dropouts} lockstep drop-outs"
-            + (f", {summary.lockstep_ended} companions ended" if summary.lockstep_ended else ""),
+            + (f", {summary.lockstep_ended} companions ended" if summary.lockstep_ended else "")
+            + (
+                f"; the world started after {summary.start_wait_s:.2f} s of waiting for every "
+                f"first set-point, then flew at x{summary.flight_factor:.2f}"
+                if cfg.clock.kind == "lockstep" and summary.start_wait_s > 0.0
+                else ""
+            ),
             flush=True,
         )
     return 0

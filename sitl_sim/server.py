@@ -111,10 +111,22 @@ class RunSummary:
     lockstep_ended: int = 0
     """participants no longer waited for because their companion said it powers off"""
     reason: str = ""
+    start_wait_s: float = 0.0
+    """lockstep: wall time [s] of ``wall_time_s`` the world waited, before its first
+    tick, for every participant's first set-point (the companions' start-up)"""
+    start_sim_s: float = 0.0
+    """lockstep: the simulated time [s] when the world started"""
 
     @property
     def real_time_factor(self) -> float:
         return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else float("nan")
+
+    @property
+    def flight_factor(self) -> float:
+        """Simulated s per wall s since the world started: the real-time factor without
+        the wait for the companions' start-up (lockstep; else ``real_time_factor``)."""
+        wall_s = self.wall_time_s - self.start_wait_s
+        return (self.sim_time_s - self.start_sim_s) / wall_s if wall_s > 0 else float("nan")
 
 
 def _warm_up_kernels(cfg: SitlConfig, params: AttitudeParams) -> None:
@@ -464,6 +476,8 @@ class Sitl:
         try:
             if lockstep:
                 self._wait_for_answers(time.monotonic() + clock.lockstep_start_timeout_s)
+                self.summary.start_wait_s = time.monotonic() - wall0
+                self.summary.start_sim_s = self.now_s
                 self.pipeline = Pipeline(self, frames_per_tick)
                 self.pipeline.run(clock.lockstep_timeout_s, progress, progress_period_s, wall0)
             else:

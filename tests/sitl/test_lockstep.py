@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import select
+import threading
 import time
 from pathlib import Path
 
@@ -289,5 +290,30 @@ def test_lockstep_sends_a_ticks_telemetry_in_one_datagram_at_its_end() -> None:
             assert max(stamps) == 20 * k and min(stamps) > 20 * (k - 1)
             assert len(set(stamps)) >= 2, stamps  # messages of several frames
     finally:
+        link.close()
+        sitl.close()
+
+
+def test_lockstep_summary_keeps_the_start_up_wait_apart() -> None:
+    """The wait for every participant's first set-point is counted (``start_wait_s``), and
+    ``flight_factor`` leaves it out: the benchmarks' in-flight figure (bench/fleet.py)."""
+    sitl, offset = _in_process_sitl("lockstep", duration_s=0.04)
+    (link,) = links_for(offset, 1)
+    late_s = 0.3
+
+    def answer_late() -> None:
+        for t_ms in (0, 20, 40):
+            link.setpoint(t_ms, Setpoint(thrust=0.0))
+
+    timer = threading.Timer(late_s, answer_late)
+    try:
+        timer.start()
+        s = sitl.run()
+        assert s.start_wait_s >= late_s and s.start_sim_s == 0.0
+        assert round(s.sim_time_s * 1000) == 40
+        assert s.flight_factor == pytest.approx(s.sim_time_s / (s.wall_time_s - s.start_wait_s))
+        assert s.flight_factor > s.real_time_factor
+    finally:
+        timer.cancel()
         link.close()
         sitl.close()
