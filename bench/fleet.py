@@ -20,7 +20,10 @@ Prints (issue 7, item 5):
     every 0.2 s during the runs; median of the per-process peaks.
 
 After every run it also prints the CPU time per simulated second of the SITL and of the
-median companion (user + system, from /proc), which says where a run's time goes.
+median companion (user + system), which says where a run's time goes: of the whole run
+(sampled from /proc, start-up included), then in flight as each process counts it (the
+SITL from the world's start, its end line; each companion from its first control tick,
+summary.json ``loop_cpu``).
 
     .venv/bin/python bench/fleet.py [--repeats 3] [--max-vehicles 50] [--quick] [--sizes 24,28]
         [--far-peer-m 30]
@@ -29,6 +32,7 @@ median companion (user + system, from /proc), which says where a run's time goes
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import statistics
@@ -146,13 +150,41 @@ def _descendants(pid: int) -> list[int]:
     return out
 
 
-def cpu_line(tag: str, sampler: ProcSampler, sim_s: float) -> str:
-    """CPU per simulated second: the SITL's and the median companion's [ms / simulated s]."""
+def cpu_line(tag: str, sampler: ProcSampler, sim_s: float, run_dir: Path) -> str:
+    """CPU per simulated second [ms / simulated s], the SITL's and the median companion's:
+    of the whole run (sampled from /proc: start-up included), then in flight as each
+    process counts it (the SITL's end line, from the world's start; each member's
+    summary.json ``loop_cpu``, from its first control tick), when they are there."""
     sitl = sum(sampler.cpu_of("sitl"))
     comp = sampler.cpu_of("companion")
     med = statistics.median(comp) if comp else 0.0
-    return (f"{tag} CPU per simulated s: SITL {1e3 * sitl / sim_s:.0f} ms, companion "
+    line = (f"{tag} CPU per simulated s: SITL {1e3 * sitl / sim_s:.0f} ms, companion "
             f"{1e3 * med / sim_s:.0f} ms each (median of {len(comp)})")  # fmt: skip
+    flight = flight_cpu(run_dir)
+    if flight is not None:
+        line += f"; in flight SITL {flight[0]:.0f} ms, companion {flight[1]:.1f} ms"
+    return line
+
+
+def flight_cpu(run_dir: Path) -> tuple[float, float] | None:
+    """(the SITL's, the median member's) CPU per simulated second in flight [ms], as the
+    processes count it, or None when a figure is missing."""
+    try:
+        text = (run_dir / "sitl.out").read_text(errors="replace")
+    except OSError:
+        return None
+    found = _SITL_CPU.findall(text)
+    per_member = []
+    for summary in sorted(run_dir.glob("member*/summary.json")):
+        try:
+            cpu = json.loads(summary.read_text()).get("loop_cpu") or {}
+        except (OSError, ValueError):
+            continue
+        if cpu.get("cpu_ms_per_loop_s") is not None:
+            per_member.append(float(cpu["cpu_ms_per_loop_s"]))
+    if not found or not per_member:
+        return None
+    return float(found[-1]), statistics.median(per_member)
 
 
 def one_run(
@@ -188,6 +220,7 @@ def sitl_end(run_dir: Path) -> tuple[float, float]:
 
 
 _SITL_END = re.compile(r"([0-9.]+) s simulated in ([0-9.]+) s wall \(x([0-9.]+)\)")
+_SITL_CPU = re.compile(r"; CPU ([0-9.]+) ms per simulated s")
 _SITL_FLEW = re.compile(r"the world started after [0-9.]+ s of waiting for every first "
                         r"set-point, then flew at x([0-9.]+)")  # fmt: skip
 
@@ -249,7 +282,7 @@ def part_a(tmpd: Path, repeats: int) -> list[int]:
         factors.append(sim_s / o.wall_s)
         print(f"(a) run {r + 1}/{repeats}: {sim_s:.1f} s simulated in {o.wall_s:.1f} s "
               f"wall, x{factors[-1]:.2f} (in flight x{flight:.2f}){note}", flush=True)  # fmt: skip
-        print(cpu_line("(a)    ", sampler, sim_s or 1.0), flush=True)
+        print(cpu_line("(a)    ", sampler, sim_s or 1.0, tmpd / f"paper{r}"), flush=True)
     print(f"(a) paper_obstacles, 3 vehicles, lockstep: real-time factor median "
           f"x{statistics.median(factors):.2f} whole run, x{statistics.median(flights):.2f} "
           f"in flight (target >= 25)")  # fmt: skip
@@ -275,7 +308,7 @@ def part_b(tmpd: Path, sizes: list[int], far_peer_m: float) -> list[int]:
         ok = all(c == 0 for c in o.member_codes)
         print(f"(b)  {n:8d}  {sim_s:5.1f}  {o.wall_s:7.1f}  {sim_s / o.wall_s:11.2f}  "
               f"{f:11.2f}  {ok}", flush=True)  # fmt: skip
-        print(cpu_line("(b)   ", sampler, sim_s or 1.0), flush=True)
+        print(cpu_line("(b)   ", sampler, sim_s or 1.0, tmpd / f"hover{n}"), flush=True)
         if f >= 1.0 and ok:
             best = n
         else:
@@ -289,7 +322,7 @@ def part_b(tmpd: Path, sizes: list[int], far_peer_m: float) -> list[int]:
         sim_s, f = sitl_end(tmpd / "realtime")
         print(f"(b) check, {best} vehicles with the real-time clock: the SITL kept x{f:.2f}, "
               f"every companion exit 0: {ok}", flush=True)  # fmt: skip
-        print(cpu_line("(b)   ", sampler, sim_s or 1.0), flush=True)
+        print(cpu_line("(b)   ", sampler, sim_s or 1.0, tmpd / "realtime"), flush=True)
     return rss_peaks
 
 

@@ -280,6 +280,11 @@ def _main(argv: list[str] | None) -> int:
                 f"first set-point, then flew at x{summary.flight_factor:.2f}"
                 if cfg.clock.kind == "lockstep" and summary.start_wait_s > 0.0
                 else ""
+            )
+            + (
+                f"; CPU {summary.cpu_ms_per_sim_s:.1f} ms per simulated s"
+                if summary.sim_time_s > summary.start_sim_s
+                else ""
             ),
             flush=True,
         )

@@ -116,6 +116,15 @@ class RunSummary:
     tick, for every participant's first set-point (the companions' start-up)"""
     start_sim_s: float = 0.0
     """lockstep: the simulated time [s] when the world started"""
+    loop_cpu_s: float = 0.0
+    """this process's CPU time (user + system) from the world's start (lockstep: after
+    the start-up wait) to the loop's end [s]"""
+
+    @property
+    def cpu_ms_per_sim_s(self) -> float:
+        """``loop_cpu_s`` per simulated second flown since the world started [ms/s]."""
+        sim_s = self.sim_time_s - self.start_sim_s
+        return 1000.0 * self.loop_cpu_s / sim_s if sim_s > 0 else float("nan")
 
     @property
     def real_time_factor(self) -> float:
@@ -473,11 +482,13 @@ class Sitl:
         frames_per_tick = max(1, round(clock.lockstep_period_s * self.rates.attitude_hz))
         pacer = Pacer(clock.factor)
         pacer.restart(self.now_s)
+        cpu0 = time.process_time()
         try:
             if lockstep:
                 self._wait_for_answers(time.monotonic() + clock.lockstep_start_timeout_s)
                 self.summary.start_wait_s = time.monotonic() - wall0
                 self.summary.start_sim_s = self.now_s
+                cpu0 = time.process_time()
                 self.pipeline = Pipeline(self, frames_per_tick)
                 self.pipeline.run(clock.lockstep_timeout_s, progress, progress_period_s, wall0)
             else:
@@ -493,6 +504,7 @@ class Sitl:
         finally:
             self.summary.sim_time_s = self.now_s
             self.summary.wall_time_s = time.monotonic() - wall0
+            self.summary.loop_cpu_s = time.process_time() - cpu0
         return self.summary
 
     def close(self) -> None:

@@ -140,6 +140,13 @@ class FlightLoop:
         self.troop = troop
         self.fault_exit_at_s = fault_exit_at_s
         self.last_tick: Tick | None = None
+        self.ticks = 0
+        """control ticks run"""
+        self._first_tick: Tick | None = None
+        self._cpu_first_s = 0.0  # time.process_time() at the first tick [s]
+        self.loop_cpu_s: float | None = None
+        """this process's CPU time (user + system) from the first tick to the loop's end
+        [s]; None before the loop ended or without a tick"""
         self._next_hb = -math.inf
         self._next_status = 0.0
         self._mode_seen: tuple[int | None, bool] | None = None
@@ -182,6 +189,9 @@ class FlightLoop:
             tick = self.ticker.wait(self.link, MAX_IDLE_WAIT_S)
             snap = self.link.telemetry()
             if tick is not None:
+                if self._first_tick is None:
+                    self._first_tick, self._cpu_first_s = tick, time.process_time()
+                self.ticks += 1
                 self.last_tick = tick
                 last_tick_wall = time.monotonic()
                 if self.fault_exit_at_s is not None and tick.t_s >= self.fault_exit_at_s:
@@ -213,8 +223,27 @@ class FlightLoop:
             finally:
                 if troop is not None:  # the troop.csv row after it (the SITL waits for it)
                     troop.write_row()
+        if self._first_tick is not None:
+            self.loop_cpu_s = time.process_time() - self._cpu_first_s
         assert seq.exit_code is not None
         return seq.exit_code
+
+    def cpu_summary(self) -> dict[str, object] | None:
+        """summary.json's ``loop_cpu``: the CPU this process used from its first control
+        tick to the loop's end (time.process_time(), every thread: user + system) per
+        tick [ms] and per second of loop time [ms/s] (autopilot time; simulated time
+        with a SITL), so start-up and the logs' closing are left out. None when the loop
+        did not end or ran no tick."""
+        first, last, cpu_s = self._first_tick, self.last_tick, self.loop_cpu_s
+        if first is None or last is None or cpu_s is None or self.ticks == 0:
+            return None
+        span_s = last.t_s - first.t_s
+        return {
+            "ticks": self.ticks,
+            "cpu_s": round(cpu_s, 3),
+            "cpu_ms_per_tick": round(1000.0 * cpu_s / self.ticks, 4),
+            "cpu_ms_per_loop_s": round(1000.0 * cpu_s / span_s, 2) if span_s > 0 else None,
+        }
 
     def _send(
         self, tick: Tick, snap: TelemetrySnapshot, send: str, ref: ReferenceSample | None

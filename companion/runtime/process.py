@@ -237,6 +237,7 @@ def run_flight(
     ticker: Ticker = (
         WallTicker(period_s) if spec.control.clock == "wall" else AutopilotTicker(period_s)
     )
+    loop: FlightLoop | None = None
     try:
         failed = None
         if troop is not None:
@@ -288,6 +289,8 @@ def run_flight(
             messages_out=link.tx_messages,
             thrust_semantics=seq.thrust.semantics,
         )
+        if loop is not None and (cpu := loop.cpu_summary()) is not None:
+            logs.info["loop_cpu"] = cpu
         if check:
             logs.info["check_report"] = seq.check_report
         if troop is not None:

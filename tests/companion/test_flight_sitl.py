@@ -73,7 +73,7 @@ def test_px4_lockstep_flight(
     cfg, run = _setup(tmp_path, f"udpout:127.0.0.1:{API_LOCAL + sim.offset}", lockstep=True)
     c = companion_process("--config", str(cfg), "--run-dir", str(run))
     assert c.wait(FLIGHT_WALL_S) == 0, c.output()
-    _assert_flight(run, "px4_lockstep")
+    s = _assert_flight(run, "px4_lockstep")
     assert "companion silent" not in sim.output()
     # one setpoint per 20 ms tick, stamped with the tick time, from tick 0 on
     stamps = [m.time_boot_ms for m in _tlog(run / "mavlink.tlog")
@@ -81,6 +81,12 @@ def test_px4_lockstep_flight(
     assert stamps[0] == 0 and all(t % 20 == 0 for t in stamps)
     assert len(stamps) == len(set(stamps)) and stamps == sorted(stamps)
     assert stamps[-1] - stamps[0] == 20 * (len(stamps) - 1)  # no tick missed
+    cpu = s["loop_cpu"]  # the loop's own CPU count, from its first tick (after prestream)
+    assert len(stamps) - 100 <= cpu["ticks"] < len(stamps), (cpu, len(stamps))
+    assert cpu["cpu_s"] > 0.0
+    assert cpu["cpu_ms_per_tick"] == pytest.approx(1000.0 * cpu["cpu_s"] / cpu["ticks"], rel=1e-3)
+    span_s = 0.02 * (cpu["ticks"] - 1)  # one tick per 20 ms of autopilot time, none missed
+    assert cpu["cpu_ms_per_loop_s"] == pytest.approx(1000.0 * cpu["cpu_s"] / span_s, rel=1e-2)
 
 
 def test_ardupilot_speedup_flight(

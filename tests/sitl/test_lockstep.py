@@ -313,6 +313,7 @@ def test_lockstep_summary_keeps_the_start_up_wait_apart() -> None:
         assert round(s.sim_time_s * 1000) == 40
         assert s.flight_factor == pytest.approx(s.sim_time_s / (s.wall_time_s - s.start_wait_s))
         assert s.flight_factor > s.real_time_factor
+        assert 0.0 < s.loop_cpu_s < s.wall_time_s - s.start_wait_s + 0.05  # the flight's CPU
     finally:
         timer.cancel()
         link.close()
