@@ -240,7 +240,7 @@ class FlightLoop:
         span_s = last.t_s - first.t_s
         return {
             "ticks": self.ticks,
-            "cpu_s": round(cpu_s, 3),
+            "cpu_s": round(cpu_s, 6),
             "cpu_ms_per_tick": round(1000.0 * cpu_s / self.ticks, 4),
             "cpu_ms_per_loop_s": round(1000.0 * cpu_s / span_s, 2) if span_s > 0 else None,
         }

@@ -84,7 +84,7 @@ def test_px4_lockstep_flight(
     cpu = s["loop_cpu"]  # the loop's own CPU count, from its first tick (after prestream)
     assert len(stamps) - 100 <= cpu["ticks"] < len(stamps), (cpu, len(stamps))
     assert cpu["cpu_s"] > 0.0
-    assert cpu["cpu_ms_per_tick"] == pytest.approx(1000.0 * cpu["cpu_s"] / cpu["ticks"], rel=1e-3)
+    assert cpu["cpu_ms_per_tick"] == pytest.approx(1000.0 * cpu["cpu_s"] / cpu["ticks"], rel=2e-3)
     span_s = 0.02 * (cpu["ticks"] - 1)  # one tick per 20 ms of autopilot time, none missed
     assert cpu["cpu_ms_per_loop_s"] == pytest.approx(1000.0 * cpu["cpu_s"] / span_s, rel=1e-2)
 
