@@ -274,47 +274,49 @@ class TroopRuntime:
             self.link.wait(min(remaining, 0.02))
 
     def _stall(self, tick: Tick, expected: int, boundary: int, timeout_ms: float) -> None:
-        """A wait timed out: the live peers still missing are not waited for again until
-        they publish a newer sample. A crashed companion says no goodbye, and would
-        otherwise cost ``LOCKSTEP_WAIT_S`` at every tick until its samples are
+        """A wait timed out: the live peers still missing (``_is_missing``) are not waited
+        for again until they publish a newer sample. A crashed companion says no goodbye,
+        and would otherwise cost ``LOCKSTEP_WAIT_S`` at every tick until its samples are
         ``leader_timeout_s`` old (up to 12 s of wall time per member); a peer that was
-        only slow is waited for again from its next sample on."""
+        only slow is waited for again from its next sample on (``_look_up``)."""
         for s in self.link.newest():
-            if s.stamp_ms >= expected or s.phase == _DONE or s.sysid in self._stalled:
-                continue
-            if tick.stamp_ms - s.stamp_ms >= timeout_ms:
-                continue  # not live: not waited for anyway
-            if expected != boundary and s.stamp_ms >= boundary:
-                near = self._near.get(s.sysid) if self._near_of == boundary else None
-                if not (self._is_near(s.sysid, boundary) if near is None else near):
-                    continue  # a far peer, in: it sent only the boundary's
-            self._stalled[s.sysid] = s.stamp_ms
-            self.logs.event(
-                tick.t_s,
-                f"swarm: no sample from sysid {s.sysid} (member {s.member}) newer than "
-                f"{s.stamp_ms} ms after {LOCKSTEP_WAIT_S:.2f} s of waiting; not waited "
-                f"for until it publishes again",
-            )
+            if self._is_missing(s, tick.stamp_ms, expected, boundary, timeout_ms):
+                self._stalled[s.sysid] = s.stamp_ms
+                self.logs.event(
+                    tick.t_s,
+                    f"swarm: no sample from sysid {s.sysid} (member {s.member}) newer than "
+                    f"{s.stamp_ms} ms after {LOCKSTEP_WAIT_S:.2f} s of waiting; not waited "
+                    f"for until it publishes again",
+                )
         self._scanned_rx = None  # the next look-up leaves the stalled peers out
 
     def _far_missing(self, stamp_ms: int, expected: int, boundary: int, timeout_ms: float) -> bool:
-        """Between boundaries: is a live peer's sample missing? A near peer's is due at
-        ``expected``, a far one's at ``boundary`` [ms] (companion.formation.far_peers)."""
+        """Between boundaries: is a live peer's sample missing (``_is_missing``)?"""
+        return any(
+            self._is_missing(s, stamp_ms, expected, boundary, timeout_ms)
+            for s in self.link.newest()
+        )
+
+    def _is_missing(
+        self, s: SwarmSample, stamp_ms: int, expected: int, boundary: int, timeout_ms: float
+    ) -> bool:
+        """Is a sample of the peer whose newest is ``s`` due before tick ``stamp_ms`` and not
+        in? Not when ``s`` is stamped at or after ``expected``, is ``timeout_ms`` old (not
+        live), says DONE (left) or is the one a wait stalled on (``_stall``). Between
+        boundaries a near peer's is due at ``expected``, a far one's at ``boundary`` [ms]
+        (companion.formation.far_peers; near decided once per period)."""
+        if s.stamp_ms >= expected or stamp_ms - s.stamp_ms >= timeout_ms or s.phase == _DONE:
+            return False
+        if self._stalled and self._stalled.get(s.sysid) == s.stamp_ms:
+            return False
+        if expected == boundary:
+            return True
         if self._near_of != boundary:
             self._near, self._near_of = {}, boundary
-        near = self._near
-        for s in self.link.newest():
-            if s.stamp_ms >= expected or stamp_ms - s.stamp_ms >= timeout_ms or s.phase == _DONE:
-                continue  # in, not live, or left
-            if self._stalled and self._stalled.get(s.sysid) == s.stamp_ms:
-                continue  # stalled (_stall)
-            sysid = s.sysid
-            is_near_peer = near.get(sysid)
-            if is_near_peer is None:
-                is_near_peer = near[sysid] = self._is_near(sysid, boundary)
-            if s.stamp_ms < (expected if is_near_peer else boundary):
-                return True
-        return False
+        near = self._near.get(s.sysid)
+        if near is None:
+            near = self._near[s.sysid] = self._is_near(s.sysid, boundary)
+        return s.stamp_ms < (expected if near else boundary)
 
     def _is_near(self, sysid: int, boundary: int) -> bool:
         """Do we and peer ``sysid`` exchange every publish of the period that starts at
@@ -354,17 +356,11 @@ class TroopRuntime:
         newest = []
         stalled = self._stalled
         for s in link.newest():
-            if stalled and s.sysid in stalled:
-                if stalled[s.sysid] == s.stamp_ms:
-                    s_waited = False  # stalled (_stall): not waited for
-                else:
-                    del stalled[s.sysid]  # it publishes again
-                    self.logs.event(tick.t_s, f"swarm: sysid {s.sysid} publishes again")
-                    s_waited = s.phase != _DONE
-            else:
-                s_waited = s.phase != _DONE  # a peer that left is not waited for
-            if s_waited:
-                newest.append(s.stamp_ms)
+            if stalled and stalled.get(s.sysid, s.stamp_ms) != s.stamp_ms:
+                del stalled[s.sysid]  # a stalled peer publishes again: waited for again
+                self.logs.event(tick.t_s, f"swarm: sysid {s.sysid} publishes again")
+            if s.phase != _DONE and not (stalled and s.sysid in stalled):
+                newest.append(s.stamp_ms)  # left (DONE) or stalled: not waited for
             if before is not None and s.stamp_ms >= before:
                 held_back = True
                 older = link.latest(s.sysid, before)
