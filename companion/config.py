@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Literal
 
 from companion.control.gains import GainsFile, load_gains, position_params
-from companion.control.position import PositionParams
+from companion.control.position import PositionParams, ThrustMapping
 from companion.formation.far_peers import far_period_error
 from companion.link.profiles import ProfileName
 from companion.mission import MissionFile, load_mission
@@ -390,6 +390,19 @@ def _check_troop(cpath: Path, fc: FleetConfig, mission: MissionFile) -> None:
                           f"({fc.mission.file}): {why}")  # fmt: skip
 
 
+def flyable_params(
+    gains: GainsFile, airframe: Airframe, mapping: ThrustMapping, hover_thrust: float | None
+) -> PositionParams:
+    """The position loop's parameters for ``gains`` on ``airframe``; ValueError saying
+    why not (gains tuned for another airframe, or gains this airframe cannot fly)."""
+    if gains.info.airframe != airframe.name:
+        raise ValueError(
+            f"these gains are for airframe '{gains.info.airframe}', the airframe is "
+            f"'{airframe.name}'"
+        )
+    return position_params(gains, airframe, mapping, hover_thrust)
+
+
 def load_config(path: str | Path) -> LoadedConfig:
     """Load a fleet config and everything it names; raises ConfigError on any problem."""
     cpath = Path(path)
@@ -400,20 +413,13 @@ def load_config(path: str | Path) -> LoadedConfig:
     airframe = load_airframe(af_path)
     gains = load_gains(gains_path)
     mission = load_mission(mission_path)
-    if gains.info.airframe != airframe.name:
-        raise ConfigError(
-            cpath,
-            "control.gains",
-            fc.control.gains,
-            f"these gains are for airframe '{gains.info.airframe}', the config flies "
-            f"'{airframe.name}' ({fc.thrust.airframe})",
-        )
     _check_troop(cpath, fc, mission)
     hover = fc.thrust.hover_thrust if fc.thrust.mapping == "hover_thrust" else None
     try:
-        pp = position_params(gains, airframe, fc.thrust.mapping, hover)
+        pp = flyable_params(gains, airframe, fc.thrust.mapping, hover)
     except ValueError as exc:
-        raise ConfigError(cpath, "control.gains", fc.control.gains, str(exc)) from None
+        raise ConfigError(cpath, "control.gains", fc.control.gains,
+                          f"{exc} ({fc.thrust.airframe})") from None  # fmt: skip
     return LoadedConfig(
         path=cpath,
         spec=fc,

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -62,9 +63,12 @@ from companion.formation.far_peers import FAR_PEER_EXTRA_M
 from companion.formation.shapes import SHAPES
 from uavcore.geo import GeoPoint
 from uavcore.obstacle import Obstacle
-from uavcore.schema import load_file, spec
+from uavcore.schema import ConfigError, build, read_toml, spec
 
 _PAPER = PaperLeaderParams()
+
+MAX_TROOP_VEHICLES = 64
+"""Largest ``[formation] vehicles`` (and ``fleet run --vehicles``)."""
 
 
 @dataclass(frozen=True)
@@ -268,7 +272,7 @@ class FormationEventSpec:
 class TroopSpec:
     """``[formation]``: the troop's shape and rules (docs/formation.md)."""
 
-    vehicles: int = field(metadata=spec(doc="number of troop members", ge=1, le=64))
+    vehicles: int = field(metadata=spec(doc="number of troop members", ge=1, le=MAX_TROOP_VEHICLES))
     shape: str = field(default="paper", metadata=spec(doc=f"one of {', '.join(SHAPES)}"))
     spacing_m: float = field(
         default=10.0, metadata=spec(doc="slot spacing", unit="m", gt=0.0, le=500.0)
@@ -360,6 +364,12 @@ ObstacleSpec = Obstacle
 """One ``[[obstacle]]``: a plan-view rectangle (mission frame) up to ``height_m``."""
 
 
+def obstacle_label(k: int, o: ObstacleSpec) -> str:
+    """The label of the mission's ``k``-th obstacle (0 first) in logs, plots and the
+    report's metrics: its ``name``, else ``obstacle k``."""
+    return o.name or f"obstacle {k}"
+
+
 @dataclass(frozen=True)
 class AvoidanceSpec:
     """``[avoidance]``: the safety region and the bypass (paper Section IV-B)."""
@@ -444,6 +454,14 @@ class MissionFile:
                 "obstacle: obstacles need a [formation] table (the troop path is flown in "
                 "the mission frame; a single vehicle is a troop of vehicles = 1)"
             )
+        names = [obstacle_label(k, o) for k, o in enumerate(self.obstacle)]
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:  # the report keys each obstacle's clearance by its name
+            raise ValueError(
+                f"obstacle: the name {twice[0]!r} is given to {names.count(twice[0])} "
+                "obstacles; every [[obstacle]] needs its own name (the report checks each "
+                "one's clearance under it)"
+            )
 
     @property
     def troop_anchor_ned_m(self) -> tuple[float, float, float]:
@@ -460,11 +478,29 @@ def load_mission(path: str | Path) -> MissionFile:
     inside the protected region, obstacles over the start or the goal, and obstacles with
     no way between them are rejected here, before any vehicle takes off.
     """
-    m = load_file(MissionFile, path)
+    table = read_toml(path)
+    if {"vehicle", "autopilot"} <= set(table):  # not mission keys: a common mix-up
+        why = "is a companion config ([vehicle], [autopilot]), not a mission (configs/missions/)"
+        raise ConfigError(path, "", None, why)
+    return _planned(build(MissionFile, table, path), path)
+
+
+def load_mission_text(text: str, source: str | Path) -> MissionFile:
+    """:func:`load_mission` of the TOML ``text``; ``source`` names it in errors (the file
+    it will be written to, or where it came from)."""
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(source, "", None, f"not valid TOML ({exc})") from None
+    return _planned(build(MissionFile, table, source), source)
+
+
+def _planned(m: MissionFile, source: str | Path) -> MissionFile:
+    """``m``, after the troop planner accepted it (ConfigError naming ``source`` if not)."""
     if m.formation is not None:
         from companion.formation.plan import troop_plan  # the planner imports this module
 
-        troop_plan(m, source=path)
+        troop_plan(m, source=source)
     return m
 
 

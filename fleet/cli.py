@@ -11,24 +11,28 @@ logs, ``run.json``, and the report (``report/``: PNG figures, ``report.md``,
 ``report.html``, ``metrics.json``). Exit status: 0 when every companion exited 0 and
 the report passed its ``[criteria]``; 1 when the report failed or a companion did not
 exit 0; 2 for user errors (bad mission, arguments); 3 when the run itself broke (SITL
-died, timeout); 130 when interrupted.
+died, timeout); 130 when interrupted (Ctrl-C; 143 for SIGTERM).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import signal
 import sys
 import time
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 from uavcore.cli import run_cli
 from uavcore.schema import ConfigError
 
+if TYPE_CHECKING:
+    from fleet.setup import RunPlan
+
 PROG = "fleet"
 EXIT_FAILED = 1
 EXIT_BROKEN = 3
-EXIT_INTERRUPTED = 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -72,8 +76,8 @@ def _report(run_dir: Path) -> int:
 
     try:
         res = build_report(run_dir)
-    except ReportError as exc:
-        raise ConfigError(run_dir, "", None, str(exc)) from None
+    except ReportError as exc:  # its message names the file
+        raise ConfigError("", "", None, str(exc)) from None
     out = res.files[0].parent if res.files else run_dir / "report"
     print(f"report: {out / 'report.md'} ({len(res.files)} files)")
     if res.passed:
@@ -85,23 +89,35 @@ def _report(run_dir: Path) -> int:
 
 
 def _crash_arg(text: str) -> tuple[int, float]:
+    """``MEMBER@T`` of ``--crash``: (member index, loop time [s])."""
     try:
         member, t = text.split("@")
         m, t_s = int(member), float(t)
-        if m < 0 or not t_s >= 0.0:
-            raise ValueError
     except ValueError:
         why = "expected MEMBER@T, e.g. 2@60 (member index, loop time in s)"
         raise ConfigError("<arguments>", "--crash", text, why) from None
+    if m < 0:
+        raise ConfigError("<arguments>", "--crash", text, "MEMBER must be >= 0")
+    if not 0.0 <= t_s < math.inf:
+        raise ConfigError("<arguments>", "--crash", text, "T must be a time >= 0 s")
     return m, t_s
+
+
+def _mission_arg(path: Path) -> Path:
+    """The mission file, or a ConfigError saying what ``fleet run`` expects instead."""
+    if path.is_dir():
+        why = "is a folder; give a mission TOML file (configs/missions/*.toml)"
+        raise ConfigError(path, "", None, why)
+    if not path.is_file():
+        raise ConfigError(path, "", None, "no such mission file (configs/missions/*.toml)")
+    return path
 
 
 def _run(args: argparse.Namespace) -> int:
     from fleet.launch import run_fleet
     from fleet.setup import ClockChoice, prepare_run
 
-    if not args.mission.is_file():
-        raise ConfigError(args.mission, "", None, "no such mission file")
+    mission = _mission_arg(args.mission)
     if args.speedup is not None:
         if not 0.0 < args.speedup <= 1000.0:
             raise ConfigError("<arguments>", "--speedup", args.speedup, "must be in (0, 1000]")
@@ -110,17 +126,14 @@ def _run(args: argparse.Namespace) -> int:
         clock = ClockChoice("realtime")
     else:
         clock = ClockChoice("lockstep")
-    if args.vehicles is not None and not 1 <= args.vehicles <= 200:
-        raise ConfigError("<arguments>", "--vehicles", args.vehicles, "must be in 1..200")
+    if args.timeout is not None and not 0.0 < args.timeout < math.inf:
+        raise ConfigError("<arguments>", "--timeout", args.timeout, "must be a time > 0 s")
     crashes = [_crash_arg(c) for c in args.crash]
-    out = args.out or Path("runs") / f"{args.mission.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
-    plan = prepare_run(args.mission, out, clock, args.vehicles, args.airframe, args.gains,
-                       args.start, gcs=args.gcs)  # fmt: skip
-    if any(m >= plan.vehicles for m, _ in crashes):
-        raise ConfigError("<arguments>", "--crash", args.crash,
-                          f"members are 0..{plan.vehicles - 1}")  # fmt: skip
-    for member, t_s in crashes:
-        plan.member_cmds[member] += ["--fault-exit-at", f"{t_s:g}"]
+    out = args.out or Path("runs") / f"{mission.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    plan = prepare_run(mission, out, clock, args.vehicles, args.airframe, args.gains,
+                       args.start, gcs=args.gcs, fault_exits=crashes)  # fmt: skip
+    if plan.replaced:
+        print(f"fleet: {out} held an earlier run; it was replaced", flush=True)
     sim_estimate = plan.path_duration_s + 60.0  # take-off, settle, landing
     timeout = args.timeout or (sim_estimate + 300.0 if clock.kind == "realtime"
                                else max(600.0, 5.0 * sim_estimate))  # fmt: skip
@@ -134,9 +147,11 @@ def _run(args: argparse.Namespace) -> int:
     rtf = f" (x{o.sim_s / o.wall_s:.1f})" if o.sim_s and o.wall_s > 0 else ""
     print(f"fleet: {o.reason}; {sim}{o.wall_s:.1f} s wall{rtf}; exit codes "
           f"{o.member_codes}", flush=True)  # fmt: skip
+    for line in failed_member_lines(plan, o.member_codes, o.interrupted):
+        print(f"fleet: {line}", flush=True)
     code = 0
     if o.interrupted:
-        code = EXIT_INTERRUPTED
+        code = 128 + (o.signal or signal.SIGINT)
     elif not o.reason.startswith("all companions exited"):
         code = EXIT_BROKEN
     elif any(c != 0 for c in o.member_codes):
@@ -145,6 +160,41 @@ def _run(args: argparse.Namespace) -> int:
         rc = _report(out)
         code = code or rc
     return code
+
+
+SHOWN_FAILURES = 3
+"""Members whose failure :func:`failed_member_lines` quotes (the rest are counted)."""
+
+
+def failed_member_lines(plan: RunPlan, codes: list[int | None], interrupted: bool) -> list[str]:
+    """One line per member whose companion did not exit 0 (up to SHOWN_FAILURES): its
+    exit status and the last error line of its output (``member<i>.out``), so a cause
+    such as a config error shows without opening the file. None when interrupted (the
+    signal ended them)."""
+    if interrupted:
+        return []
+    failed = [(i, c) for i, c in enumerate(codes) if c != 0]
+    lines = []
+    for i, c in failed[:SHOWN_FAILURES]:
+        why = last_error_line(plan.out / f"member{i}.out")
+        lines.append(f"member{i} exited {c}" + (f": {why}" if why else "") +
+                     f" (member{i}.out)")  # fmt: skip
+    if len(failed) > SHOWN_FAILURES:
+        lines.append(f"... and {len(failed) - SHOWN_FAILURES} more member(s) did not exit 0")
+    return lines
+
+
+def last_error_line(path: Path) -> str:
+    """The last line of ``path`` that reports an error (a CLI's ``error:`` line, an
+    exception, a failsafe), else its last line; "" if there is none."""
+    try:
+        lines = [ln.strip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    for ln in reversed(lines):
+        if "error" in ln.lower() or "exception" in ln.lower():
+            return ln
+    return lines[-1] if lines else ""
 
 
 def main(argv: list[str] | None = None) -> int:

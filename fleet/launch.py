@@ -132,11 +132,13 @@ class FleetOutcome:
     wall_s: float
     sim_s: float | None
     interrupted: bool
+    signal: int | None = None
+    """The first signal that interrupted the run (SIGINT: Ctrl-C, or SIGTERM)."""
 
 
 def _progress_line(sim: tuple[float, float] | None, status: list[MemberStatus],
                    codes: list[int | None]) -> str:  # fmt: skip
-    head = f"t = {sim[0]:7.1f} s (x{sim[1]:.1f})" if sim else "t =       - s"
+    head = f"t = {sim[0]:7.1f} s (x{sim[1]:.1f})" if sim else "t = (world starting)"
     parts = []
     for i, (st, code) in enumerate(zip(status, codes, strict=True)):
         if code is not None:
@@ -161,10 +163,11 @@ def run_fleet(plan: RunPlan, timeout_s: float, progress_s: float = 2.0,
     out = plan.out
     cwd = Path.cwd()
     wall0 = time.monotonic()
-    interrupted = {"count": 0}
+    interrupted = {"count": 0, "signal": 0}
 
-    def on_sigint(_s: int, _f: FrameType | None) -> None:
+    def on_sigint(signum: int, _f: FrameType | None) -> None:
         interrupted["count"] += 1
+        interrupted["signal"] = interrupted["signal"] or signum
 
     old = {s: signal.signal(s, on_sigint) for s in (signal.SIGINT, signal.SIGTERM)}
     sitl: Child | None = None
@@ -216,9 +219,10 @@ def run_fleet(plan: RunPlan, timeout_s: float, progress_s: float = 2.0,
                 break
             if interrupted["count"] and signalled_at is None:
                 signalled_at = now
-                reason = "interrupted (Ctrl-C): companions asked to land"
-                print("fleet: interrupted; asking every companion to land (Ctrl-C again to "
-                      "stop at once)", flush=True)  # fmt: skip
+                by = _signal_name(interrupted["signal"])
+                reason = f"interrupted ({by}): companions asked to land"
+                print(f"fleet: interrupted ({by}); asking every companion to land (Ctrl-C "
+                      "again to stop at once)", flush=True)  # fmt: skip
                 for c in members:
                     if c.proc.poll() is None:
                         with contextlib.suppress(ProcessLookupError):
@@ -226,7 +230,7 @@ def run_fleet(plan: RunPlan, timeout_s: float, progress_s: float = 2.0,
             if interrupted["count"] > 1 or (
                 signalled_at is not None and now - signalled_at > SIGNAL_GRACE_S
             ):
-                reason = "interrupted (Ctrl-C): stopped"
+                reason = f"interrupted ({_signal_name(interrupted['signal'])}): stopped"
                 break
             if not quiet and now >= next_progress:
                 next_progress = now + progress_s
@@ -244,7 +248,8 @@ def run_fleet(plan: RunPlan, timeout_s: float, progress_s: float = 2.0,
     # the SITL's own log, not its last progress line (every 2 s of wall time: up to
     # 20 simulated s behind the end at x10)
     sim_s = _sim_time(out / "sitl") or (sim[0] if sim else None)
-    outcome = FleetOutcome(reason, codes, sitl_code, wall, sim_s, interrupted["count"] > 0)
+    outcome = FleetOutcome(reason, codes, sitl_code, wall, sim_s, interrupted["count"] > 0,
+                           interrupted["signal"] or None)  # fmt: skip
     write_run_json(plan, outcome)
     return outcome
 
@@ -263,6 +268,7 @@ def write_run_json(plan: RunPlan, o: FleetOutcome) -> Path:
         "sim_time_s": sim_s,
         "reason": o.reason,
         "interrupted": o.interrupted,
+        "signal": _signal_name(o.signal) if o.signal else None,
         "sitl_dir": "sitl",
         "sitl_exit_code": o.sitl_code,
         "members": [
@@ -273,6 +279,16 @@ def write_run_json(plan: RunPlan, o: FleetOutcome) -> Path:
     p = plan.out / "run.json"
     p.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
     return p
+
+
+def _signal_name(signum: int) -> str:
+    """``Ctrl-C`` for SIGINT, else the signal's name (``SIGTERM``)."""
+    if signum == signal.SIGINT:
+        return "Ctrl-C"
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
 
 
 def _sim_time(sitl_dir: Path) -> float | None:

@@ -18,14 +18,18 @@ from __future__ import annotations
 import re
 import shutil
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from companion.config import flyable_params
+from companion.control.gains import load_gains
 from companion.formation.detour import path_clearance_m
 from companion.formation.plan import TroopPlan, troop_plan
-from companion.mission import MissionFile, load_mission
+from companion.mission import MAX_TROOP_VEHICLES, MissionFile, load_mission, load_mission_text
+from uavcore.airframe import load_airframe
 from uavcore.localhost import PortLease, free_udp_ports, udp_port_free
 from uavcore.schema import ConfigError
 
@@ -68,6 +72,8 @@ class RunPlan:
     path_duration_s: float
     port_lease: PortLease | None = field(default=None, compare=False)
     """Held from planning to the end of the run (see :func:`lease_port_offset`)."""
+    replaced: bool = False
+    """``out`` held an earlier run, which was removed (:func:`claim_run_folder`)."""
 
 
 def free_port_offset(n: int, first: int = 0) -> int:
@@ -200,49 +206,65 @@ def prepare_run(
     gains: Path | None = None,
     start_file: Path | None = None,
     gcs: bool = False,
+    fault_exits: Sequence[tuple[int, float]] = (),
 ) -> RunPlan:
-    """Write the run folder's files (module docstring); ConfigError for a bad mission,
-    a troop size the mission's shapes cannot take, or start points too near an obstacle."""
+    """Write the run folder's files (module docstring).
+
+    Everything is checked before anything is written, so a rejected run leaves no
+    folder behind; ConfigError for a bad mission, a troop size its shapes cannot take, a
+    ``start_file`` that is not one start point per vehicle, start points too near an
+    obstacle, airframe or gains files that cannot fly, a ``fault_exits`` member (index,
+    loop time [s]) outside the troop, or an ``out`` that is not a new, empty or earlier
+    run folder (an earlier run's folder is replaced: ``RunPlan.replaced``).
+    """
     mission_path = Path(mission_path)
     base = load_mission(mission_path)
     n = vehicles or (base.formation.vehicles if base.formation is not None else 1)
-    if n < 1:
-        raise ConfigError("<arguments>", "--vehicles", n, "must be at least 1")
+    if not 1 <= n <= MAX_TROOP_VEHICLES:
+        raise ConfigError("<arguments>", "--vehicles", n, f"must be in 1..{MAX_TROOP_VEHICLES}")
     if base.formation is None and n != 1:
         why = f"--vehicles {n}: no [formation] table (a one-vehicle mission)"
         raise ConfigError(mission_path, "formation", None, why)
-    out.mkdir(parents=True, exist_ok=True)
     text = mission_path.read_text(encoding="utf-8")
     if base.formation is not None and n != base.formation.vehicles:
         text = _mission_with_vehicles(text, n)
-    run_mission = out / "mission.toml"
-    run_mission.write_text(text, encoding="utf-8")
-    try:
-        mission = load_mission(run_mission)
-    except ConfigError as exc:
-        raise ConfigError(mission_path, exc.key, exc.value,
-                          f"with --vehicles {n}: {exc.allowed}") from None  # fmt: skip
-    plan = troop_plan(mission, run_mission) if mission.formation is not None else None
-    shipped = ROOT / "configs" / "fleet" / mission_path.stem / "start.toml"
-    start_src = start_file or (shipped if shipped.is_file() else None)
-    if start_src is not None and _count_vehicles(start_src) == n:
-        shutil.copyfile(start_src, out / "start.toml")
-        pts = _read_starts(start_src)
+        try:
+            mission = load_mission_text(text, mission_path)
+        except ConfigError as exc:
+            raise ConfigError(mission_path, exc.key, exc.value,
+                              f"with --vehicles {n}: {exc.allowed}") from None  # fmt: skip
     else:
-        pts = slot_starts(plan) if plan is not None else np.zeros((1, 2))  # one vehicle
-        (out / "start.toml").write_text(_starts_toml(pts), encoding="utf-8")
+        mission = base
+    plan = troop_plan(mission, mission_path) if mission.formation is not None else None
+    pts, start_src = _start_points(start_file, mission_path, n, plan)
     if plan is not None:
         for k, o in enumerate(plan.obstacles):
             c = path_clearance_m(pts, o)
             if c < plan.safety_distance_m:
-                raise ConfigError(out / "start.toml", "vehicle", None,
+                where = start_src or "the generated start points"
+                raise ConfigError(where, "vehicle", None,
                                   f"a start point is {c:.1f} m from {plan.obstacle_names[k]} "
                                   f"(safety distance {plan.safety_distance_m:g} m); give "
                                   "--start with other points")  # fmt: skip
+    for member, _t in fault_exits:
+        if not 0 <= member < n:
+            raise ConfigError("<arguments>", "--crash", f"{member}@{_t:g}",
+                              f"members are 0..{n - 1}")  # fmt: skip
+    airframe, gains = check_vehicle_files(airframe, gains)
     offset, lease = lease_port_offset(n)
+    try:
+        replaced = claim_run_folder(out)
+    except ConfigError:
+        lease.release()
+        raise
+    run_mission = out / "mission.toml"
+    run_mission.write_text(text, encoding="utf-8")
+    if start_src is not None:
+        shutil.copyfile(start_src, out / "start.toml")
+    else:
+        (out / "start.toml").write_text(_starts_toml(pts), encoding="utf-8")
     swarm = free_udp_ports(n) if n > 1 else [0]
-    airframe = (airframe or ROOT / "configs" / "vehicles" / "x500_quadx.toml").resolve()
-    gains = (gains or ROOT / "configs" / "gains" / "x500_quadx.toml").resolve()
+    exits = dict(fault_exits)
     member_cmds, member_dirs = [], []
     for i in range(n):
         cfg = out / f"member{i}.toml"
@@ -252,6 +274,8 @@ def prepare_run(
         member_dirs.append(d)
         member_cmds.append([sys.executable, "-m", "companion", "--config", str(cfg),
                             "--run-dir", str(d)])  # fmt: skip
+        if i in exits:
+            member_cmds[-1] += ["--fault-exit-at", f"{exits[i]:g}"]
     sitl_cmd = [
         sys.executable, "-m", "sitl_sim.cli", "--vehicles", str(n), "--port-offset", str(offset),
         "--airframe", str(airframe), "--start", str(out / "start.toml"),
@@ -273,7 +297,90 @@ def prepare_run(
     sitl_cmd += ["--home", f"{home.lat_deg},{home.lon_deg},{home.alt_amsl_m}"]
     duration = plan.path.duration_s if plan is not None else 120.0
     return RunPlan(out, mission, run_mission, n, clock, offset, sitl_cmd, member_cmds,
-                   member_dirs, duration, lease)  # fmt: skip
+                   member_dirs, duration, lease, replaced)  # fmt: skip
+
+
+def check_vehicle_files(airframe: Path | None, gains: Path | None) -> tuple[Path, Path]:
+    """The airframe and gains files every member flies (default: the shipped x500), as
+    absolute paths, once both load and the gains fit the airframe (ConfigError naming
+    ``--airframe`` or ``--gains`` if not), so that no process starts with them broken."""
+    af_path = (airframe or ROOT / "configs" / "vehicles" / "x500_quadx.toml").resolve()
+    gains_path = (gains or ROOT / "configs" / "gains" / "x500_quadx.toml").resolve()
+    for option, given, path in (("--airframe", airframe, af_path), ("--gains", gains, gains_path)):
+        if not path.is_file():
+            what = "is a folder" if path.is_dir() else "no such file"
+            raise ConfigError("<arguments>", option, str(given or path), f"{what} (a TOML file)")
+    af = load_airframe(af_path)
+    g = load_gains(gains_path)
+    try:
+        flyable_params(g, af, "max_thrust", None)
+    except ValueError as exc:
+        hint = "" if gains else "; give --gains for this airframe"
+        raise ConfigError("<arguments>", "--gains", str(gains or gains_path),
+                          f"{exc} (--airframe {af_path}){hint}") from None  # fmt: skip
+    return af_path, gains_path
+
+
+RUN_FOLDER_MARKS = ("mission.toml", "start.toml")
+"""Files every run folder has from its start (:func:`prepare_run` writes them first)."""
+
+
+def claim_run_folder(out: Path) -> bool:
+    """Make ``out`` an empty folder for a new run; True when it held an earlier run,
+    which is removed (a folder with both :data:`RUN_FOLDER_MARKS`). Any other non-empty
+    folder, a file, or a folder that cannot be made is a ConfigError on ``--out``."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError("<arguments>", "--out", str(out), "is a file; give a folder")
+    replaced = False
+    if out.is_dir() and any(out.iterdir()):
+        if not all((out / f).is_file() for f in RUN_FOLDER_MARKS):
+            raise ConfigError("<arguments>", "--out", str(out),
+                              "holds other files (not an earlier run's folder); give a new "
+                              "or empty folder")  # fmt: skip
+        try:
+            shutil.rmtree(out)
+        except OSError as exc:
+            why = f"cannot remove the earlier run in it ({exc.strerror})"
+            raise ConfigError("<arguments>", "--out", str(out), why) from None
+        replaced = True
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        why = f"cannot write a run folder there ({exc.strerror})"
+        raise ConfigError("<arguments>", "--out", str(out), why) from None
+    return replaced
+
+
+def _start_points(
+    start_file: Path | None, mission_path: Path, n: int, plan: TroopPlan | None
+) -> tuple[np.ndarray, Path | None]:
+    """The start points (n, 2) [m] and the file they come from (None: generated).
+
+    An explicit ``start_file`` must hold one ``[[vehicle]]`` per vehicle (ConfigError on
+    ``--start`` if not); the shipped ``configs/fleet/<mission>/start.toml`` is used only
+    when it has exactly ``n``, else the slots are spread (:func:`slot_starts`)."""
+    if start_file is not None:
+        try:
+            pts = _read_starts(start_file)
+        except FileNotFoundError:
+            raise ConfigError("<arguments>", "--start", str(start_file), "no such file") from None
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            why = f"not a start file ({type(exc).__name__}: {exc})"
+            raise ConfigError(start_file, "vehicle", None,
+                              f"{why}; expected [[vehicle]] tables with north_m and east_m "
+                              "(sitl-sim --start)") from None  # fmt: skip
+        if len(pts) != n:
+            raise ConfigError(start_file, "vehicle", None,
+                              f"{len(pts)} start point(s) for {n} vehicles: give one "
+                              "[[vehicle]] per vehicle")  # fmt: skip
+        return pts, start_file
+    shipped = ROOT / "configs" / "fleet" / mission_path.stem / "start.toml"
+    if shipped.is_file() and _count_vehicles(shipped) == n:
+        return _read_starts(shipped), shipped
+    return (slot_starts(plan) if plan is not None else np.zeros((1, 2))), None
 
 
 def _read_starts(path: Path) -> np.ndarray:

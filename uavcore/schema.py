@@ -122,7 +122,9 @@ def build(cls: type[T], table: Mapping[str, Any], path: str | Path, prefix: str 
         key = prefix + name
         if name not in table:
             if f.default is _MISSING and f.default_factory is _MISSING:
-                doc = field_doc(cls, name)
+                doc = field_doc(cls, name) or (
+                    f"the [{key}] table" if dataclasses.is_dataclass(hints[name]) else "a value"
+                )
                 raise ConfigError(path, key, None, f"missing (required: {doc})")
             continue
         kwargs[name] = _convert(hints[name], table[name], f.metadata, path, key)

@@ -27,7 +27,7 @@ from companion.formation.detour import RectangleObstacle, validate_mission
 from companion.formation.leader_path import TroopPath, build_troop_path
 from companion.formation.separation import SeparationParams
 from companion.formation.shapes import SHAPES, formation_extent_m, slot_offsets_m
-from companion.mission import MissionFile, TroopSpec, build_reference
+from companion.mission import MissionFile, TroopSpec, build_reference, obstacle_label
 from uavcore.schema import ConfigError
 
 
@@ -144,7 +144,7 @@ def troop_plan(m: MissionFile, source: str | Path = "<mission>") -> TroopPlan:
         n=f.vehicles,
         path=path,
         obstacles=tuple(obstacles),
-        obstacle_names=tuple(o.name or f"obstacle {k}" for k, o in enumerate(m.obstacle)),
+        obstacle_names=tuple(obstacle_label(k, o) for k, o in enumerate(m.obstacle)),
         safety_distance_m=a.safety_distance_m,
         extent_m=extent,
         separation=sep,

@@ -79,7 +79,12 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.sitl
-def test_ctrl_c_commands_land_stops_everything_and_leaves_no_orphans(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("signum", "code", "said"), [(signal.SIGINT, 130, "Ctrl-C"), (signal.SIGTERM, 143, "SIGTERM")]
+)
+def test_ctrl_c_commands_land_stops_everything_and_leaves_no_orphans(
+    tmp_path: Path, signum: int, code: int, said: str
+) -> None:
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "fleet", "run", str(MISSIONS / "paper_free.toml"), "--out",
@@ -96,17 +101,17 @@ def test_ctrl_c_commands_land_stops_everything_and_leaves_no_orphans(tmp_path: P
                 break
             time.sleep(0.2)
         assert len(children) >= 4, "the SITL and three companions did not start"
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         text, _ = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130, text
-    assert "interrupted" in text
+    assert proc.returncode == code, text  # 128 + the signal, as a shell reports it
+    assert f"interrupted ({said})" in text
     time.sleep(0.5)
     assert not [c for c in children if _alive(c)], "processes left behind"
     run = (out / "run.json").read_text()
-    assert '"interrupted": true' in run
+    assert '"interrupted": true' in run and f'"signal": "{said}"' in run
     # member 0 was taking off: its companion commanded LAND before exiting
     assert "safe state: land" in (out / "member0" / "events.log").read_text()
 
