@@ -24,6 +24,7 @@ from typing import Any
 
 from fleet.report.checks import Check, evaluate, summarize, thresholds
 from fleet.report.flight import Flight, build_flight
+from fleet.report.integrity import run_end, run_end_notes
 from fleet.report.logs import ReportError, RunFolder, load_run
 from fleet.report.metrics import run_metrics
 
@@ -84,10 +85,23 @@ def analyse_run(run_dir: Path) -> Analysis:
     passed, failures, check_rows = summarize(checks)
     metrics["criteria"] = limits
     metrics["checks"] = check_rows
-    metrics["notes"] = list(run.notes)
+    metrics["notes"] = run_end_notes(run_end(run)) + list(run.notes) + _flown_note(metrics)
     metrics["passed"] = passed
     metrics["failures"] = failures
     return Analysis(run, flight, limits, checks, _clean(metrics))
+
+
+def _flown_note(metrics: dict[str, Any]) -> list[str]:
+    """A note when the troop path was not flown to its end in a run that did not end
+    normally (then not a failure of its own: the run's end is)."""
+    short, tol = metrics.get("mission_not_flown_s"), metrics.get("mission_not_flown_tolerance_s")
+    if metrics["run_end"]["normal"] is not False or short is None or short <= (tol or 0.0):
+        return []
+    return [
+        f"mission flown {metrics['mission_flown_s']:.1f} s of a "
+        f"{metrics['mission_path_duration_s']:.1f} s path: the run stopped before the "
+        "troop path's end (not checked)"
+    ]
 
 
 def build_report(run_dir: Path, out_dir: Path | None = None) -> ReportResult:

@@ -3,18 +3,24 @@
 Threshold meanings (companion/mission.py): ``min_clearance_m = -1`` is the ``[avoidance]``
 safety distance, ``min_distance_m = -1`` the ``[formation]`` min_separation_m;
 ``velocity_error_max_m_s``, ``tracking_rmse_max_m`` and ``real_time_factor_min`` = 0 are
-not checked. Besides the criteria, every member must have exited with code 0 and the run
-must hold one member folder per troop vehicle. A checked metric that could not be
-measured (None) fails, except the real-time factor and contacts when the run folder has
-no run.json / SITL events (then "not measured", listed but not failed).
+not checked. Besides the criteria, every member must have exited with code 0, the run
+must hold one member folder per troop vehicle, the run must have ended by itself
+(run.json), the troop path must have been flown to its end (when the run ended
+normally) and no log may stop before the end of its writer (:mod:`fleet.report.integrity`).
+A checked metric that could not be measured (None) fails, except the real-time factor and
+contacts when the run folder has no run.json / SITL events (then "not measured", listed
+but not failed), and except a flight metric of a run that did not end normally (the run's
+end fails instead: an early Ctrl-C leaves the formation metrics unmeasured; one failure
+says why, not one per metric).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 from companion.mission import MissionFile
+from fleet.report.integrity import NORMAL_END
 
 
 @dataclass(frozen=True)
@@ -32,6 +38,8 @@ class Check:
         checked: False when the criterion is off or not measurable here.
         passed: the verdict (True when not checked).
         detail: where / when the value was found.
+        shown: the value in words, shown instead of the number ("" : the number).
+        expected: the threshold in words, shown instead of ``op limit`` ("": those).
     """
 
     key: str
@@ -44,13 +52,17 @@ class Check:
     checked: bool = True
     passed: bool = True
     detail: str = ""
+    shown: str = ""
+    expected: str = ""
 
     def failure(self) -> str:
         """Human-readable failure line: metric, value, threshold."""
         u = f" {self.unit}" if self.unit else ""
         val = "not measured" if self.value is None else f"{_num(self.value, self.unit)}{u}"
+        val = self.shown or val
         where = f" ({self.detail})" if self.detail else ""
-        return f"{self.label}: {val}{where}; must be {self.op} {self.limit:g}{u} ({self.source})"
+        must = self.expected or f"must be {self.op} {self.limit:g}{u}"
+        return f"{self.label}: {val}{where}; {must} ({self.source})"
 
 
 def _check(
@@ -109,11 +121,69 @@ def thresholds(mission: MissionFile) -> dict[str, Any]:
     }
 
 
+def _run_end_check(metrics: dict[str, Any]) -> list[Check]:
+    """How the run ended (run.json); none without a record."""
+    end = metrics.get("run_end") or {}
+    if end.get("normal") is None:
+        return []
+    reason = end.get("reason") or ("interrupted" if end.get("interrupted") else "?")
+    ok = bool(end["normal"])
+    return [
+        Check("run_end", "how the run ended", 0.0 if ok else 1.0, "==", 0.0, "",
+              "run.json reason", passed=ok, shown=str(reason),
+              expected=f"expected '{NORMAL_END}'")
+    ]  # fmt: skip
+
+
+def _mission_flown_check(metrics: dict[str, Any]) -> list[Check]:
+    """The troop path flown to its end; not checked when the run did not end normally."""
+    dur, flown = metrics.get("mission_path_duration_s"), metrics.get("mission_flown_s")
+    if dur is None:
+        return []
+    key, label = "mission_not_flown_s", "troop path not flown (path duration - mission flown)"
+    tol = float(metrics.get("mission_not_flown_tolerance_s") or 0.0)
+    short = metrics.get("mission_not_flown_s")
+    detail = f"{flown:.2f} s flown of a {dur:.2f} s path" if flown is not None else "nobody led"
+    if (metrics.get("run_end") or {}).get("normal") is False:
+        k = _off(key, label, short, "<=", "s", "the run did not end normally: not checked")
+        return [replace(k, detail=detail)]
+    return [_check(key, label, short, "<=", tol, "s", "the troop path is flown to its end",
+                   detail)]  # fmt: skip
+
+
+_LOG_KINDS = {
+    "loop.csv": "member control logs (loop.csv) reach the member's end",
+    "troop.csv": "troop logs (troop.csv) reach the end of the mission phase",
+    "vehicle csv": "SITL ground truth (sitl/vehicle<i>.csv) reaches the SITL's end",
+}
+
+
+def _log_checks(metrics: dict[str, Any]) -> list[Check]:
+    """Per kind of log: how many files stop before the end of their writer."""
+    out = []
+    checked = metrics.get("logs_checked") or {}
+    cut = metrics.get("logs_cut_short") or []
+    for kind, label in _LOG_KINDS.items():
+        if not checked.get(kind):
+            continue
+        bad = [c for c in cut if c["kind"] == kind]
+        detail = "; ".join(c["text"] for c in bad[:3])
+        if len(bad) > 3:
+            detail += f"; and {len(bad) - 3} more (metrics.json logs_cut_short)"
+        out.append(
+            _check(f"logs_cut_short[{kind}]", f"{label}: files cut short", float(len(bad)),
+                   "==", 0.0, "", f"every log reaches its writer's end; {checked[kind]} checked",
+                   detail)
+        )  # fmt: skip
+    return out
+
+
 def evaluate(metrics: dict[str, Any], mission: MissionFile) -> list[Check]:
     """The checks of ``metrics`` (:func:`fleet.report.metrics.run_metrics`) for ``mission``."""
     c = mission.criteria
     f = mission.formation
-    out: list[Check] = []
+    out: list[Check] = _run_end_check(metrics) + _log_checks(metrics)
+    out += _mission_flown_check(metrics)
     for name, fol in metrics["followers"].items():
         ex, ey = fol["steady_state_error_x_m"], fol["steady_state_error_y_m"]
         worst = None if ex is None or ey is None else float(max(ex, ey))
@@ -315,7 +385,21 @@ def evaluate(metrics: dict[str, Any], mission: MissionFile) -> list[Check]:
                 else "",
             )
         )
+    if (metrics.get("run_end") or {}).get("normal") is False:
+        out = [_after_abnormal_end(k) for k in out]
     return out
+
+
+_ALWAYS_CHECKED = ("run_end", "logs_cut_short", "exit_codes.", "members_found")
+"""Check keys that stay checked when not measured, also after an abnormal end."""
+
+
+def _after_abnormal_end(k: Check) -> Check:
+    """An unmeasured flight metric of a run that did not end normally: not checked."""
+    if k.value is not None or not k.checked or k.key.startswith(_ALWAYS_CHECKED):
+        return k
+    return replace(k, checked=False, passed=True,
+                   detail="not measured: the run did not end normally")  # fmt: skip
 
 
 def _num(x: float, unit: str) -> str:

@@ -1,6 +1,7 @@
 """The report documents: ``report.md`` (Markdown) and ``report.html`` (inline CSS).
 
-Both show the same content: title and verdict, the run (mission, vehicles, clock,
+Both show the same content: title, a warning line when the run did not end normally
+(interrupted, timeout, the SITL died: run.json), the verdict, the run (mission, vehicles, clock,
 real-time factor), the failures, the criteria table, the per-follower numbers, and each
 figure with its caption. Images are referenced by file name, relative to the document
 (the figures are written next to it).
@@ -23,6 +24,7 @@ class _Doc:
     """What both documents show, as text (rows of cells)."""
 
     title: str
+    banner: str | None
     verdict: str
     facts: list[tuple[str, str]]
     failures: list[str]
@@ -61,11 +63,20 @@ def _result(c: Check) -> str:
     return "not checked" if not c.checked else "PASS" if c.passed else "FAIL"
 
 
+def _run_ended(metrics: dict[str, Any]) -> str:
+    end = metrics.get("run_end") or {}
+    if end.get("normal") is None:
+        return "not recorded (no run.json reason)"
+    reason = str(end.get("reason") or ("interrupted" if end.get("interrupted") else "?"))
+    return reason if end["normal"] else f"{reason} (not normally)"
+
+
 def _build(metrics: dict[str, Any], checks: list[Check], figures: list[FigureFile]) -> _Doc:
     rtf = metrics.get("real_time_factor")
     facts = [
         ("mission", f"{metrics['mission_name']}: {metrics['mission_description']}".rstrip(": ")),
         ("vehicles", f"{metrics['vehicles']} (members with logs: {metrics['members_found']})"),
+        ("run ended", _run_ended(metrics)),
         ("clock", _v(metrics.get("clock"))),
         ("real-time factor", _v(rtf, "", 2) if rtf is not None else "n/a (no run.json)"),
         (
@@ -87,8 +98,8 @@ def _build(metrics: dict[str, Any], checks: list[Check], figures: list[FigureFil
         facts.append(("shape changes", changes))
     rows = []
     for c in checks:
-        thr = f"{c.op} {c.limit:g} {c.unit}".strip() if c.checked else "-"
-        val = _v(c.value, c.unit) + (f" ({c.detail})" if c.detail else "")
+        thr = (c.expected or f"{c.op} {c.limit:g} {c.unit}".strip()) if c.checked else "-"
+        val = (c.shown or _v(c.value, c.unit)) + (f" ({c.detail})" if c.detail else "")
         rows.append([c.label, val, thr, c.source, _result(c)])
     fol = []
     for name, f in metrics.get("followers", {}).items():
@@ -106,6 +117,7 @@ def _build(metrics: dict[str, Any], checks: list[Check], figures: list[FigureFil
     passed = bool(metrics.get("passed"))
     return _Doc(
         title=f"Troop mission report: {metrics['mission_name']}",
+        banner=(metrics.get("run_end") or {}).get("headline"),
         verdict="PASSED" if passed else f"FAILED ({len(metrics.get('failures', []))} failure(s))",
         facts=facts,
         failures=list(metrics.get("failures", [])),
@@ -132,7 +144,10 @@ def _rel(p: Path, base: Path) -> str:
 
 def render_markdown(doc: _Doc, base: Path) -> str:
     """Markdown text of the report; image links relative to ``base``."""
-    lines = [f"# {doc.title}", "", f"**Result: {doc.verdict}**", ""]
+    lines = [f"# {doc.title}", ""]
+    if doc.banner:
+        lines += [f"> **Warning: {_md_cell(doc.banner)}**", ""]
+    lines += [f"**Result: {doc.verdict}**", ""]
     lines += [*_md_table(["", ""], [[f"**{k}**", v] for k, v in doc.facts]), ""]
     if doc.failures:
         lines += ["## Failures", ""] + [f"- {_md_cell(f)}" for f in doc.failures] + [""]
@@ -156,6 +171,7 @@ th { background: #f0f0f0; }
 .pass { color: #1a7f37; font-weight: bold; }
 .fail { color: #c62828; font-weight: bold; }
 .off { color: #777; }
+.banner { background: #fdecea; border: 2px solid #c62828; padding: 0.6em 1em; font-weight: bold; }
 figure { margin: 2em 0; }
 figure img { max-width: 100%; border: 1px solid #ddd; }
 figcaption { font-size: 0.95em; color: #444; margin-top: 0.5em; }
@@ -188,6 +204,7 @@ def render_html(doc: _Doc, base: Path) -> str:
         '<html lang="en"><head><meta charset="utf-8">',
         f"<title>{e(doc.title)}</title><style>{_CSS}</style></head><body>",
         f"<h1>{e(doc.title)}</h1>",
+        *([f'<p class="banner">Warning: {e(doc.banner)}</p>'] if doc.banner else []),
         f'<p>Result: <span class="{verdict_cls}">{e(doc.verdict)}</span></p>',
         "<table>"
         + "".join(f"<tr><th>{e(k)}</th><td>{e(v)}</td></tr>" for k, v in doc.facts)

@@ -2,15 +2,19 @@
 
 - **Common grid**: autopilot time [s] from the first to the last control tick of any
   member, at the smallest member tick period. Continuous values (position, velocity,
-  reference) are interpolated; discrete ones (phase, troop mode, slot, shape) are the
-  member's last row at or before the grid time. A grid time farther than
-  :data:`STALE_TICKS` tick periods from the member's last row is invalid (NaN / "").
+  reference) are interpolated (never past the member's last row); discrete ones (phase,
+  troop mode, slot, shape) are the member's last row at or before the grid time. A grid
+  time farther than :data:`STALE_TICKS` tick periods from the member's last row is
+  invalid (NaN / "").
   In lockstep every member ticks on the same ``time_boot_ms``, so the grid *is* the ticks.
 - **Mission time** [s] = autopilot time - the leader's mission start (the troop's
   ``mission_t_s`` runs from the leader's first mission tick); take-off is negative.
   Members on separate autopilot clocks (mission starts more than
   :data:`SHARED_CLOCK_TOL_S` apart) are shifted onto the leader's clock by their
   ``troop.csv`` mission time; the SITL's ground truth is then not used.
+- **Initial leader**: the member whose initial slot is 0 (the leader's slot): its first
+  ``troop.csv`` slot, else the ``[formation] slot`` of its companion config, else its
+  member id. It is the leader even when the run stopped before anyone led.
 - **Safety tracks**: positions for clearance and inter-vehicle distance, from the SITL's
   ground truth when the folder has it (member ``i`` = vehicle ``i``), else from
   ``loop.csv``. A vehicle is *airborne* when more than :data:`AIRBORNE_HEIGHT_M` above its
@@ -102,6 +106,9 @@ class Flight:
             member is not following.
         transitions_s: shape-change windows [start, end] in mission time [s].
         safety: positions for clearance and inter-vehicle distance.
+        shared_clock: every member (and the SITL) on one autopilot clock (not shifted).
+        initial_leader: index into ``members`` of the member whose initial slot is 0
+            (-1 if none is).
     """
 
     t_s: FloatArray
@@ -112,6 +119,8 @@ class Flight:
     desired_ned_m: list[FloatArray]
     transitions_s: list[tuple[float, float]]
     safety: SafetyTracks
+    shared_clock: bool = True
+    initial_leader: int = -1
 
     def mission_mask(self) -> NDArray[np.bool_]:
         """Grid times at which some member leads the mission (k,)."""
@@ -131,11 +140,13 @@ def _prev_index(src_t: FloatArray, grid: FloatArray, tol_s: float) -> NDArray[np
 def _interp(
     src_t: FloatArray, v: FloatArray, grid: FloatArray, idx: NDArray[np.int64]
 ) -> FloatArray:
+    """``v`` at the grid times, linear between rows; NaN where ``idx`` is -1 and after the
+    last finite row (not held: a member whose log stops does not stand still there)."""
     good = np.isfinite(v)
     if good.sum() < 1:
         return np.full(len(grid), np.nan)
     out = np.interp(grid, src_t[good], v[good])
-    return np.where(idx >= 0, out, np.nan)
+    return np.where((idx >= 0) & (grid <= src_t[good][-1] + 1e-6), out, np.nan)
 
 
 def _pick(values: NDArray[Any], idx: NDArray[np.int64], fill: Any) -> NDArray[Any]:
@@ -278,6 +289,20 @@ def _grid(run: RunFolder, shifts: dict[int, float]) -> tuple[FloatArray, float]:
     dt = dt if dt > 0 else 0.02
     n = round((hi - lo) / dt) + 1
     return lo + dt * np.arange(n, dtype=np.float64), dt
+
+
+def initial_slot(m: MemberLog) -> int:
+    """The member's slot at its start: first troop.csv slot, else its config's, else its id."""
+    if m.troop is not None and m.troop.rows:
+        slots = _int_col(m.troop, "slot")
+        known = slots[slots >= 0]
+        if len(known):
+            return int(known[0])
+    return m.config_slot if m.config_slot is not None else m.member
+
+
+def _initial_leader(run: RunFolder) -> int:
+    return next((i for i, m in enumerate(run.members) if initial_slot(m) == 0), -1)
 
 
 def _leaders(tracks: list[MemberTrack], k: int) -> NDArray[np.int64]:
@@ -442,4 +467,6 @@ def build_flight(run: RunFolder) -> Flight:
         desired_ned_m=_desired(run, tracks, leader),
         transitions_s=_transitions(run, start, shifts),
         safety=_safety(run, grid, tracks, start, shared=not shifts),
+        shared_clock=not shifts,
+        initial_leader=_initial_leader(run),
     )

@@ -7,19 +7,25 @@ Layout (``fleet run``; ``docs/report.md``)::
         run.json              optional: vehicles, clock, wall/sim time, members, sitl_dir
         member<i>/            one companion run folder per member: loop.csv, troop.csv,
                               summary.json, events.log
+        member<i>.toml        optional: the companion's config ([formation] slot)
         sitl/                 vehicle<i>.csv (ground truth, mission frame NED), events.jsonl
+        sitl.out              optional: the SITL's output (its last "N s simulated")
 
 Member ``i`` flies SITL vehicle ``i``. Every time here is **autopilot time** [s]
 (``time_boot_ms`` / 1000 in the companion logs, simulated time in the SITL logs: the
 bundled SITL stamps both with the same clock). A folder that is not a run folder raises
-one :class:`ReportError` naming the file and what is missing.
+one :class:`ReportError` naming the file and what is missing. A CSV that ends in a
+partial row (cut off mid-write) is read without that row (:attr:`Table.partial_last_row`,
+a note in the report).
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import re
+import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,7 +81,11 @@ class Table:
     Attributes:
         path: the file read.
         header: column names in file order.
-        rows: number of data rows.
+        rows: number of data rows used.
+        partial_last_row: the file ended in a partial row (no line end, or fewer fields
+            than the header: the writer was cut off); that row is not used.
+        short_row: 1-based number of a data row before the last with fewer fields than
+            the header, None if none; that row and every row after it are not used.
     """
 
     path: Path
@@ -83,6 +93,8 @@ class Table:
     rows: int
     _text: dict[str, tuple[str, ...]]
     _num: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    partial_last_row: bool = False
+    short_row: int | None = None
 
     def has(self, name: str) -> bool:
         """Whether the file has column ``name``."""
@@ -123,7 +135,8 @@ def read_table(path: Path, required: Sequence[str], what: str) -> Table:
         raise ReportError(f"{path}: missing ({what})")
     try:
         with path.open(newline="", encoding="utf-8") as fh:
-            data = list(csv.reader(fh))
+            raw = fh.read()
+        data = list(csv.reader(io.StringIO(raw, newline="")))
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise ReportError(f"{path}: cannot read ({what}): {exc}") from None
     if not data:
@@ -133,14 +146,49 @@ def read_table(path: Path, required: Sequence[str], what: str) -> Table:
     if missing:
         raise ReportError(f"{path}: missing column(s) {', '.join(missing)} ({what})")
     body = [r for r in data[1:] if r]
+    # every writer ends each row with a line end: a last row without one was cut off
+    # mid-write (full disk, killed process), even when its field count looks right
+    partial = bool(body) and not raw.endswith(("\n", "\r"))
+    if partial:
+        body = body[:-1]
+    short_row = None
     short = next((k for k, r in enumerate(body) if len(r) < len(header)), None)
     if short is not None:
-        body = body[:short]  # a run cut short may end on a partial line
+        if short == len(body) - 1:
+            partial = True
+        else:
+            short_row = short + 1
+        body = body[:short]
     cols = list(zip(*body, strict=False)) if body else [() for _ in header]
     text = {h: tuple(c) for h, c in zip(header, cols, strict=False)}
     for h in header:
         text.setdefault(h, ())
-    return Table(path, header, len(body), text)
+    return Table(path, header, len(body), text, partial_last_row=partial, short_row=short_row)
+
+
+def table_notes(t: Table, run_dir: Path) -> list[str]:
+    """Notes for the report about rows of ``t`` that were not used (partial or short)."""
+    name = rel_path(t.path, run_dir)
+    out = []
+    if t.partial_last_row:
+        out.append(
+            f"{name}: ends in a partial last row (cut off while being written); that row "
+            "is not used"
+        )
+    if t.short_row is not None:
+        out.append(
+            f"{name}: data row {t.short_row} has fewer fields than the header; it and "
+            "every row after it are not used"
+        )
+    return out
+
+
+def rel_path(p: Path, base: Path) -> str:
+    """``p`` relative to ``base`` when inside it (for messages), else ``p``."""
+    try:
+        return p.relative_to(base).as_posix()
+    except ValueError:
+        return str(p)
 
 
 def read_json(path: Path, what: str) -> Any:
@@ -162,6 +210,8 @@ class MemberLog:
         troop: ``troop.csv`` (mission phase), None if the file is absent.
         summary: ``summary.json`` content, None if absent.
         exit_code: the companion's exit code (run.json, else summary.json), None if unknown.
+        config_slot: ``[formation] slot`` of the member's companion config (run.json
+            ``config``, else ``member<i>.toml`` in the run folder), None if not found.
     """
 
     member: int
@@ -170,6 +220,7 @@ class MemberLog:
     troop: Table | None
     summary: dict[str, Any] | None
     exit_code: int | None
+    config_slot: int | None = None
 
     @property
     def t_s(self) -> NDArray[np.float64]:
@@ -185,11 +236,14 @@ class SitlLog:
         dir: the SITL log folder.
         vehicles: ``vehicle<i>.csv`` by vehicle index (absent files left out).
         events: ``events.jsonl`` records; None when the file is absent (contacts unknown).
+        simulated_s: simulated time [s] the SITL reported when it stopped (the last
+            ``N s simulated`` in ``sitl.out``), None if not found.
     """
 
     dir: Path
     vehicles: dict[int, Table]
     events: list[dict[str, Any]] | None
+    simulated_s: float | None = None
 
     @property
     def collisions(self) -> list[dict[str, Any]] | None:
@@ -263,6 +317,12 @@ def load_run(run_dir: Path) -> RunFolder:
             "nothing to report"
         )
     sitl = _sitl(run_dir, info, notes)
+    if sitl is not None:
+        for k in sorted(set(sitl.vehicles) - {m.member for m in members} - set(missing)):
+            notes.append(
+                f"{rel_path(sitl.vehicles[k].path, run_dir)}: vehicle {k} is no member of "
+                "this run (left by an earlier run?); not used"
+            )
     return RunFolder(run_dir, mission_path, mission, plan, info, members, sitl, notes, missing)
 
 
@@ -305,10 +365,12 @@ def _member(
     run_dir: Path, member: int, d: Path, info: dict[str, Any] | None, notes: list[str]
 ) -> MemberLog:
     loop = read_table(d / "loop.csv", LOOP_COLUMNS, f"member {member}'s control loop log")
+    notes.extend(table_notes(loop, run_dir))
     troop_path = d / "troop.csv"
     troop = None
     if troop_path.is_file():
         troop = read_table(troop_path, TROOP_COLUMNS, f"member {member}'s troop log")
+        notes.extend(table_notes(troop, run_dir))
     else:
         notes.append(f"member {member}: no troop.csv; slot {member} of the initial shape assumed")
     summary_path = d / "summary.json"
@@ -319,7 +381,21 @@ def _member(
     code = _listed_exit_code(info, member)
     if code is None and summary is not None and summary.get("exit_code") is not None:
         code = int(summary["exit_code"])
-    return MemberLog(member, d, loop, troop, summary, code)
+    return MemberLog(member, d, loop, troop, summary, code, _config_slot(run_dir, member, info))
+
+
+def _config_slot(run_dir: Path, member: int, info: dict[str, Any] | None) -> int | None:
+    """``[formation] slot`` of the member's companion config, None if not readable."""
+    name = f"member{member}.toml"
+    for m in (info or {}).get("members", []) or []:
+        if isinstance(m, dict) and m.get("member") == member and m.get("config"):
+            name = str(m["config"])
+    try:
+        slot = tomllib.loads((run_dir / name).read_text(encoding="utf-8"))["formation"]["slot"]
+        return int(slot)
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, KeyError, TypeError,
+            ValueError):  # fmt: skip
+        return None
 
 
 def _sitl(run_dir: Path, info: dict[str, Any] | None, notes: list[str]) -> SitlLog | None:
@@ -332,6 +408,7 @@ def _sitl(run_dir: Path, info: dict[str, Any] | None, notes: list[str]) -> SitlL
         match = re.fullmatch(r"vehicle(\d+)\.csv", p.name)
         if match:
             vehicles[int(match[1])] = read_table(p, SITL_COLUMNS, "SITL ground truth")
+            notes.extend(table_notes(vehicles[int(match[1])], run_dir))
     events: list[dict[str, Any]] | None = None
     ev_path = d / "events.jsonl"
     if ev_path.is_file():
@@ -347,4 +424,20 @@ def _sitl(run_dir: Path, info: dict[str, Any] | None, notes: list[str]) -> SitlL
                 events.append(e)
     else:
         notes.append(f"{ev_path}: missing; contacts not counted")
-    return SitlLog(d, vehicles, events)
+    return SitlLog(d, vehicles, events, _sitl_simulated_s(run_dir / "sitl.out"))
+
+
+_SIMULATED = re.compile(r"([\d.]+) s simulated")
+
+
+def _sitl_simulated_s(path: Path) -> float | None:
+    """The simulated time [s] in the SITL's last summary line of ``sitl.out``, if any."""
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return None
+    found = _SIMULATED.findall(text)
+    try:
+        return float(found[-1]) if found else None
+    except ValueError:
+        return None

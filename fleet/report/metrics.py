@@ -2,8 +2,9 @@
 
 Definitions (the thresholds are the mission's ``[criteria]``, :class:`CriteriaSpec`):
 
-- **separation error** of a follower (every member that did not lead; one that never
-  followed, e.g. stopped before the mission, has None everywhere and fails): its offset
+- **separation error** of a follower (every member that did not lead and is not the
+  initial leader, :class:`Flight`; one that never followed, e.g. stopped before the
+  mission, has None everywhere and fails): its offset
   from the leader (position difference, mission frame X = north, Y = east) minus the
   offset of the slot it held at that time
   (``troop.csv`` slot, shape, spacing -> :meth:`TroopPlan.offsets`, minus the leader's slot),
@@ -23,6 +24,10 @@ Definitions (the thresholds are the mission's ``[criteria]``, :class:`CriteriaSp
   the airborne flight (:func:`companion.formation.detour.path_clearance_m`), the minimum
   over members.
 - **inter-vehicle distance** [m]: 3-D, between two vehicles both airborne.
+- **mission flown** [s]: mission time from the first to the last tick some member led;
+  ``mission_not_flown_s`` = path duration - mission flown (the troop path's end not
+  reached), within ``mission_not_flown_tolerance_s`` = max(1 s, 5 grid periods).
+- **run end, logs cut short**: :mod:`fleet.report.integrity`.
 """
 
 from __future__ import annotations
@@ -35,9 +40,12 @@ from numpy.typing import NDArray
 
 from companion.formation.detour import RectangleObstacle, path_clearance_m
 from fleet.report.flight import Flight, FloatArray
+from fleet.report.integrity import log_ends, run_end
 from fleet.report.logs import RunFolder
 
 BoolArray = NDArray[np.bool_]
+MISSION_END_TOL_S = 1.0
+"""The led span may fall short of the path duration by this much [s] (or 5 grid periods)."""
 
 
 def _f(x: float | None, nd: int = 4) -> float | None:
@@ -89,6 +97,26 @@ def rect_distance_m(points_ne_m: FloatArray, obstacle: RectangleObstacle) -> Flo
     return np.asarray(np.hypot(dn, de), dtype=float)
 
 
+def clearance_series_m(
+    pos_ned_m: FloatArray, airborne: BoolArray, obstacle: RectangleObstacle
+) -> tuple[FloatArray, FloatArray]:
+    """Plan-view clearance [m] from ``obstacle`` over time: per vehicle (n, m), NaN unless
+    airborne (the samples :func:`clearance_metrics` uses), and of the closest vehicle (m,)
+    while every vehicle that flew is airborne (NaN elsewhere: during take-off and landing
+    the closest one changes as vehicles leave or join the air, a step that is no change of
+    distance; the per-vehicle series cover those samples)."""
+    n, m = airborne.shape if len(pos_ned_m) else (0, 0)
+    per = np.full((n, m), np.nan)
+    for i in range(n):
+        per[i] = np.where(airborne[i], rect_distance_m(pos_ned_m[i], obstacle), np.nan)
+    flew = np.any(airborne, axis=1)
+    if not np.any(flew):
+        return per, np.full(m, np.nan)
+    together = np.all(airborne[flew], axis=0)
+    closest = np.where(together, np.min(np.where(together, per[flew], np.inf), axis=0), np.nan)
+    return per, closest
+
+
 def pair_distances_m(
     pos_ned_m: FloatArray, airborne: BoolArray
 ) -> dict[tuple[int, int], FloatArray]:
@@ -128,7 +156,8 @@ def separation_metrics(flight: Flight, band_m: float, deadline_s: float) -> dict
     for i, m in enumerate(flight.members):
         err, dv, usable = follower_errors(flight, i)
         if not np.any(usable):
-            if len(flight.members) > 1 and not np.any(flight.leader == i):
+            leader = np.any(flight.leader == i) or i == flight.initial_leader
+            if len(flight.members) > 1 and not leader:
                 out[f"member{m.member}"] = _never_followed()  # e.g. stopped before the mission
             continue
         conv = convergence_time_s(tm, err, usable, band_m)
@@ -225,6 +254,8 @@ def run_metrics(run: RunFolder, flight: Flight, band_m: float, deadline_s: float
         "mission_path_duration_s": _f(run.plan.path.duration_s, 3) if run.plan else None,
         "mission_flown_s": _f(_led_span_s(flight), 3),
     }
+    out.update(_mission_shortfall(out["mission_path_duration_s"], out["mission_flown_s"], flight))
+    out.update(_integrity(run, flight))
     out["followers"] = separation_metrics(flight, band_m, deadline_s)
     fol = list(out["followers"].values())
 
@@ -259,6 +290,38 @@ def run_metrics(run: RunFolder, flight: Flight, band_m: float, deadline_s: float
     out["shape_changes"] = _shape_changes(flight)
     out["transition_windows_s"] = [[_f(a, 3), _f(b, 3)] for a, b in flight.transitions_s]
     return out
+
+
+def _mission_shortfall(
+    duration_s: float | None, flown_s: float | None, flight: Flight
+) -> dict[str, Any]:
+    """Path duration - mission flown [s] and its tolerance (module docstring)."""
+    dt = float(np.median(np.diff(flight.t_s))) if len(flight.t_s) > 1 else 0.0
+    short = None if duration_s is None or flown_s is None else max(0.0, duration_s - flown_s)
+    return {
+        "mission_not_flown_s": _f(short, 3),
+        "mission_not_flown_tolerance_s": _f(max(MISSION_END_TOL_S, 5.0 * dt), 3),
+    }
+
+
+def _integrity(run: RunFolder, flight: Flight) -> dict[str, Any]:
+    """How the run ended and the logs that stop early (:mod:`fleet.report.integrity`)."""
+    end = run_end(run)
+    ends = log_ends(run, flight.shared_clock)
+    checked: dict[str, int] = {}
+    for e in ends:
+        checked[e.kind] = checked.get(e.kind, 0) + 1
+    return {
+        "run_end": {
+            "reason": end.reason,
+            "interrupted": end.interrupted,
+            "normal": end.normal,
+            "sitl_exit_code": end.sitl_exit_code,
+            "headline": end.headline(),
+        },
+        "logs_checked": checked,
+        "logs_cut_short": [e.as_dict() for e in ends if e.cut_short],
+    }
 
 
 def _led_span_s(flight: Flight) -> float | None:

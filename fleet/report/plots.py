@@ -29,7 +29,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from companion.formation.detour import RectangleObstacle
 from fleet.report.flight import Flight, FloatArray
 from fleet.report.logs import RunFolder
-from fleet.report.metrics import pair_distances_m, rect_distance_m
+from fleet.report.metrics import clearance_series_m, pair_distances_m
 
 DPI = 150
 REF_DT_S = 0.1
@@ -60,13 +60,13 @@ def _colour(k: int) -> Any:
 
 def _name(run: RunFolder, i: int, flight: Flight) -> str:
     m = run.members[i].member
-    led = np.any(flight.leader == i)
+    led = np.any(flight.leader == i) or not np.any(flight.leader >= 0)
     return f"member {m}" + (" (leader)" if led and i == _main_leader(flight) else "")
 
 
 def _main_leader(flight: Flight) -> int:
     lead = flight.leader[flight.leader >= 0]
-    return int(np.bincount(lead).argmax()) if len(lead) else 0
+    return int(np.bincount(lead).argmax()) if len(lead) else flight.initial_leader
 
 
 def _reference(run: RunFolder) -> _Ref | None:
@@ -107,14 +107,25 @@ def _save(fig: Figure, path: Path) -> None:
 
 
 def _finish(
-    fig: Figure, ax: Axes, path: Path, title: str, xlabel: str, ylabel: str, caption: str
+    fig: Figure,
+    ax: Axes,
+    path: Path,
+    title: str,
+    xlabel: str,
+    ylabel: str,
+    caption: str,
+    legend_outside: bool = False,
 ) -> FigureFile:
-    """Labels, title, grid and legend of a 2-D figure; save it; its FigureFile."""
+    """Labels, title, grid and legend (right of the axes with ``legend_outside``) of a
+    2-D figure; save it; its FigureFile."""
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    if legend_outside:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    else:
+        ax.legend(loc="best", fontsize=8)
     _save(fig, path)
     return FigureFile(path, title, caption)
 
@@ -184,6 +195,23 @@ def _safety_polygon(o: RectangleObstacle, sd: float, n: int = 16) -> FloatArray:
     return np.array(pts)
 
 
+def _obstacle_label(ax: Axes, o: RectangleObstacle, name: str) -> None:
+    """The obstacle's name just above its rectangle (east is up in the plan view): a
+    label inside a small box would overflow it."""
+    ax.annotate(
+        name,
+        (0.5 * (o.north_min_m + o.north_max_m), o.east_max_m),
+        xytext=(0.0, 3.0),
+        textcoords="offset points",
+        ha="center",
+        va="bottom",
+        color="k",
+        fontsize=7,
+        bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
+        zorder=5,
+    )
+
+
 def _obstacles_2d(ax: Axes, run: RunFolder) -> None:
     plan = run.plan
     if plan is None:
@@ -212,7 +240,7 @@ def _obstacles_2d(ax: Axes, run: RunFolder) -> None:
                 label="obstacle" if first else None,
             )
         )
-        ax.annotate(name, o.centre_ne_m, ha="center", va="center", color="w", fontsize=7)
+        _obstacle_label(ax, o, name)
     for k, c in enumerate(plan.path.circles):
         ax.add_patch(
             Circle(
@@ -478,31 +506,46 @@ def _distance(
     )  # fmt: skip
 
 
-def _clearance(run: RunFolder, flight: Flight, limit_m: float, out: Path) -> FigureFile | None:
+def _clearance(
+    run: RunFolder, flight: Flight, metrics: dict[str, Any], limit_m: float, out: Path
+) -> FigureFile | None:
     plan = run.plan
     if plan is None or not plan.obstacles:
         return None
     s = flight.safety
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    lead = flight.mission_t_s[flight.leader >= 0]
+    if len(lead) and np.any(np.isfinite(s.mission_t_s)):
+        t0, t1 = float(np.nanmin(s.mission_t_s)), float(np.nanmax(s.mission_t_s))
+        _shade(ax, [(t0, float(lead[0])), (float(lead[-1]), t1)], "0.6",
+               "take-off / landing (airborne samples count)")  # fmt: skip
     for k, (o, name) in enumerate(zip(plan.obstacles, plan.obstacle_names, strict=True)):
-        per = np.stack(
-            [
-                np.where(s.airborne[i], rect_distance_m(s.pos_ned_m[i], o), np.inf)
-                for i in range(len(s.pos_ned_m))
-            ]
-        )
-        low = per.min(axis=0)
-        low = np.where(np.isfinite(low), low, np.nan)
-        ax.plot(s.mission_t_s, low, color=_colour(k), lw=1.3, label=f"{name} (closest member)")
+        per, closest = clearance_series_m(s.pos_ned_m, s.airborne, o)
+        c = _colour(k)
+        for i, row in enumerate(per):
+            ax.plot(s.mission_t_s, row, color=c, lw=0.7, alpha=0.45,
+                    label=f"{name}: each member" if i == 0 else None)  # fmt: skip
+        ax.plot(s.mission_t_s, closest, color=c, lw=1.6,
+                label=f"{name}: closest member (all airborne)")  # fmt: skip
+        v = metrics.get("min_clearance_m", {}).get(name)
+        t = metrics.get("min_clearance_t_s", {}).get(name)
+        if v is not None and t is not None:
+            ax.plot(t, v, "v", color=c, ms=7, mec="k",
+                    label=f"{name}: minimum {v:.1f} m (metrics.json)")  # fmt: skip
     ax.axhline(limit_m, color="r", ls="--", label=f"safety distance {limit_m:g} m")
     ax.set_ylim(0.0, max(4.0 * limit_m, 10.0))
     return _finish(
         fig, ax, out / "clearance.png", "Clearance from each obstacle (safety region)",
         "mission time [s]", "plan-view clearance [m]",
-        "Plan-view distance from each obstacle's rectangle to the closest airborne "
-        "member (axis cut at four times the safety distance). It must stay above "
-        "the red line: the paper's 20 m safety region, kept by every member "
-        "during the bypass.",
+        "Plan-view distance from each obstacle's rectangle to every airborne member "
+        "(thin), to the closest one while all are airborne (bold), and the minimum "
+        "the report checks (triangle; over every member's airborne flight, take-off "
+        "and landing included, grey). The bold curve stops at the first landing: "
+        "after it the closest member changes as members touch down, a step that is "
+        "no change of distance. Axis cut at four times the safety distance. It must "
+        "stay above the red line: the paper's 20 m safety region, kept by every "
+        "member during the bypass.",
+        legend_outside=True,
     )  # fmt: skip
 
 
@@ -522,7 +565,7 @@ def write_figures(
     files.extend(_velocities(run, flight, ref, out))
     extra = [
         _distance(run, flight, limits["min_distance_m"] or None, out),
-        _clearance(run, flight, float(limits["min_clearance_m"]), out),
+        _clearance(run, flight, metrics, float(limits["min_clearance_m"]), out),
     ]
     files.extend(f for f in extra if f is not None)
     return files

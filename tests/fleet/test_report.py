@@ -228,6 +228,7 @@ def write_run(
     if run_json:
         info = {"mission": "mission.toml", "vehicles": 3, "clock": "lockstep",
                 "wall_time_s": 20.0, "sim_time_s": float(t_ap[-1]), "sitl_dir": "sitl",
+                "reason": "all companions exited", "interrupted": False, "sitl_exit_code": 0,
                 "members": [{"member": m, "dir": f"member{m}", "exit_code": exit_codes[m]}
                             for m in range(n)]}  # fmt: skip
         (root / "run.json").write_text(json.dumps(info))
