@@ -275,6 +275,7 @@ def write_run_json(plan: RunPlan, o: FleetOutcome) -> Path:
             {"member": i, "dir": f"member{i}", "config": f"member{i}.toml", "exit_code": c}
             for i, c in enumerate(o.member_codes)
         ],
+        "faults": [{"member": m, "exit_at_s": t_s} for m, t_s in plan.fault_exits],
     }
     p = plan.out / "run.json"
     p.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")

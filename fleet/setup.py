@@ -74,6 +74,8 @@ class RunPlan:
     """Held from planning to the end of the run (see :func:`lease_port_offset`)."""
     replaced: bool = False
     """``out`` held an earlier run, which was removed (:func:`claim_run_folder`)."""
+    fault_exits: tuple[tuple[int, float], ...] = ()
+    """Injected companion crashes: (member, loop time [s]) (``fleet run --crash``)."""
 
 
 def free_port_offset(n: int, first: int = 0) -> int:
@@ -297,7 +299,7 @@ def prepare_run(
     sitl_cmd += ["--home", f"{home.lat_deg},{home.lon_deg},{home.alt_amsl_m}"]
     duration = plan.path.duration_s if plan is not None else 120.0
     return RunPlan(out, mission, run_mission, n, clock, offset, sitl_cmd, member_cmds,
-                   member_dirs, duration, lease, replaced)  # fmt: skip
+                   member_dirs, duration, lease, replaced, tuple(fault_exits))  # fmt: skip
 
 
 def check_vehicle_files(airframe: Path | None, gains: Path | None) -> tuple[Path, Path]:

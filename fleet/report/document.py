@@ -91,6 +91,12 @@ def _build(metrics: dict[str, Any], checks: list[Check], figures: list[FigureFil
         ("positions for safety metrics", str(metrics.get("position_source"))),
         ("collisions", _v(metrics.get("collisions"))),
     ]
+    if metrics.get("faults"):
+        crashes = ", ".join(
+            f"member{f['member']}'s companion at {f['exit_at_s']:g} s loop time"
+            for f in metrics["faults"]
+        )
+        facts.append(("crashes injected (--crash)", crashes))
     if metrics.get("shape_changes"):
         changes = ", ".join(
             f"{c['shape']} at {c['mission_t_s']:.1f} s" for c in metrics["shape_changes"]

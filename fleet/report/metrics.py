@@ -240,6 +240,21 @@ def distance_metrics(run: RunFolder, flight: Flight) -> dict[str, Any]:
     }
 
 
+def _faults(info: dict[str, Any]) -> list[dict[str, Any]]:
+    """run.json ``faults``: the crashes injected on purpose (``fleet run --crash``), as
+    ``{"member", "exit_at_s"}``; [] when none (or not recorded: an older run.json)."""
+    faults = info.get("faults")
+    if not isinstance(faults, list):
+        return []
+    return [
+        {"member": int(f["member"]), "exit_at_s": float(f["exit_at_s"])}
+        for f in faults
+        if isinstance(f, dict)
+        and isinstance(f.get("member"), int)
+        and isinstance(f.get("exit_at_s"), int | float)
+    ]
+
+
 def run_metrics(run: RunFolder, flight: Flight, band_m: float, deadline_s: float) -> dict[str, Any]:
     """Every number of the report (keys carry their units); see the module docstring."""
     info = run.run_info or {}
@@ -250,6 +265,7 @@ def run_metrics(run: RunFolder, flight: Flight, band_m: float, deadline_s: float
         "vehicles": m.formation.vehicles if m.formation else 1,
         "members_found": len(run.members),
         "clock": info.get("clock") or _clock_from_summaries(run),
+        "faults": _faults(info),
         "position_source": flight.safety.source,
         "mission_path_duration_s": _f(run.plan.path.duration_s, 3) if run.plan else None,
         "mission_flown_s": _f(_led_span_s(flight), 3),

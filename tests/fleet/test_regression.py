@@ -151,6 +151,8 @@ def test_follower_crash_others_keep_clear(tmp_path: Path) -> None:
     assert code == 1  # the crashed member fails the report
     run = json.loads((out / "run.json").read_text())
     assert [mm["exit_code"] for mm in run["members"]] == [0, 0, 9]
+    assert run["faults"] == [{"member": 2, "exit_at_s": 25.0}]
+    assert "member2's companion at 25 s loop time" in (out / "report" / "report.md").read_text()
     events = [json.loads(ln) for ln in (out / "sitl" / "events.jsonl").read_text().splitlines()]
     failsafe = [e for e in events if e.get("vehicle") == 2 and "offboard lost" in e["text"]]
     assert failsafe and failsafe[0]["t_s"] >= 25.0, "vehicle 2's autopilot did not fail safe"
