@@ -22,6 +22,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent
 VENV = ROOT / ".venv"
 STAMP = VENV / ".installed"
+# MAVProxy is a real client in tests/sitl/test_mavproxy_client.py. It is installed with
+# --no-deps: its declared dependencies pull its GUI/map stack (opencv-python, vtk,
+# quantized-mesh-tile, ...; a fresh venv with `pip install MAVProxy` is about 1.3 GB),
+# while its console core with the default modules imports only pymavlink, pyserial,
+# numpy and Pillow, and the project brings all but pyserial. Reinstalled only when these
+# pins change.
+MAVPROXY_PINS = ("MAVProxy==1.8.75", "pyserial==3.5")
 
 
 def _venv_python() -> Path:
@@ -59,7 +66,15 @@ def _ensure_installed(extras: str) -> Path:
             print("warning: could not upgrade pip; continuing with the one in .venv")
         if _run([py, "-m", "pip", "install", "--quiet", "-e", f".[{extras}]"]) != 0:
             sys.exit("error: pip install failed (see the messages above)")
-        STAMP.write_text(" ".join([*have, digest]))
+        have = [*have, digest]
+        STAMP.write_text(" ".join(have))
+    if "test" in extras.split(","):
+        pins = hashlib.sha256(" ".join(MAVPROXY_PINS).encode()).hexdigest()
+        if f"mavproxy-{pins}" not in have:
+            print("installing MAVProxy (console core only) into .venv", flush=True)
+            if _run([py, "-m", "pip", "install", "--quiet", "--no-deps", *MAVPROXY_PINS]) != 0:
+                sys.exit("error: pip install of MAVProxy failed (see the messages above)")
+            STAMP.write_text(" ".join([*have, f"mavproxy-{pins}"]))
     return py
 
 

@@ -80,6 +80,9 @@ ALT_REACHED_M = 0.3
 HOME_REACHED_M = 0.5
 """RTL return done when within this horizontal distance of home [m]"""
 STATUSTEXT_MAX = 50
+ARMING_CHECK_ALL = 1
+ARMING_CHECK_BATTERY = 256
+"""ArduPilot ARMING_CHECK bits: 0 all, 8 battery level (AP_Arming.h ArmingChecks)."""
 _ACCEPTED = SetpointVerdict(True)
 """the verdict of every accepted set-point (immutable, so one for all)"""
 
@@ -474,9 +477,22 @@ class VehicleFirmware:
                 return "Arming denied: low battery"
         else:
             arm_v = self.params.get("BATT_ARM_VOLT")
-            if arm_v > 0.0 and bat.open_circuit_voltage_v() < arm_v:
+            if (
+                self._arming_check(ARMING_CHECK_BATTERY)
+                and arm_v > 0.0
+                and bat.open_circuit_voltage_v() < arm_v
+            ):
                 return "PreArm: Battery below minimum arming voltage"
         return ""
+
+    def _arming_check(self, bit: int) -> bool:
+        """ArduPilot's ``AP_Arming::check_enabled``: ARMING_CHECK has bit 0 (all) or ``bit``.
+
+        The PX4 table has no ARMING_CHECK: everything is checked.
+        """
+        if not self.params.has("ARMING_CHECK"):
+            return True
+        return bool(int(self.params.get("ARMING_CHECK")) & (ARMING_CHECK_ALL | bit))
 
     def _arm(self, now_s: float, forced: bool) -> None:
         self._armed = True

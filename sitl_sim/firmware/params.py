@@ -204,7 +204,15 @@ def ardupilot_specs(gains: GainsFile | None = None, sysid: int = 1) -> list[Para
             "s",
         ),
     ]
-    return s + _gain_specs(gains)
+    # ArduCopter 4.5's arming-check bitmask, default 1 (all). GCSs read it: MAVProxy's arm
+    # module says "Arming checks disabled" when neither ARMING_CHECK nor ARMING_SKIPCHK
+    # exists. Honoured here: bit 0 (all) or bit 8 (256, battery level) keeps the
+    # BATT_ARM_VOLT check; the EKF/GPS check stays mandatory (ArduCopter's
+    # mandatory_checks). Last in the table, so the other indices stay as they were.
+    arming_check = ParamSpec(
+        "ARMING_CHECK", I32, 1, 0, 2**20 - 1, "Pre-arm checks bitmask (1 all, 0 none, 256 battery)"
+    )
+    return s + _gain_specs(gains) + [arming_check]
 
 
 ParamListener = Callable[[str, float], None]

@@ -23,6 +23,9 @@ from, within the same ``poll`` call:
 - MISSION_REQUEST_LIST -> MISSION_COUNT 0 (types 0/1/2); MISSION_CLEAR_ALL -> ACK;
   a MISSION_COUNT upload -> MISSION_ACK (accepted for 0 items, NO_SPACE otherwise).
 - SETUP_SIGNING (256) for us: new key, or all-zero key and timestamp = off.
+- FILE_TRANSFER_PROTOCOL (110) for us: MAVLink FTP, read-only (``ftp.FtpServer``:
+  ArduPilot's ``@PARAM/param.pck``; the PX4 persona has no files). Replies go to the
+  sender's sysid and compid.
 - HEARTBEAT: client bookkeeping; MAV_STATE_POWEROFF on the API link marks the companion
   as ending (``client_powered_off``: lockstep stops waiting for it).
 """
@@ -50,6 +53,7 @@ from sitl_sim.firmware.api import (
     Severity,
 )
 from sitl_sim.mavlink.counters import Count
+from sitl_sim.mavlink.ftp import FtpServer
 from sitl_sim.mavlink.receive import set_attitude_target_thrust_body
 from sitl_sim.mavlink.streams import STREAMABLE, ap_group_members
 from sitl_sim.mavlink.telemetry import MAV_COMP_ID_AUTOPILOT1
@@ -178,7 +182,9 @@ class MessageHandlers:
             mavlink2.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self._mission_clear_all,
             mavlink2.MAVLINK_MSG_ID_MISSION_COUNT: self._mission_count,
             mavlink2.MAVLINK_MSG_ID_SETUP_SIGNING: self._setup_signing,
+            mavlink2.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: self._file_transfer_protocol,
         }
+        self._ftp: FtpServer | None = None
 
     def dispatch(self, link: Link, msg: mavlink2.MAVLink_message, now_s: float) -> None:
         """Handle one accepted message (unhandled types are ignored)."""
@@ -530,3 +536,34 @@ class MessageHandlers:
             self.ep.signing.set_key(None)
         else:
             self.ep.signing.set_key(key, ts)
+
+    # --- MAVLink FTP ------------------------------------------------------------------
+
+    def ftp_server(self) -> FtpServer:
+        """The vehicle's FTP server (made on first use)."""
+        if self._ftp is None:
+            params = self.ep.firmware.params
+            spec = getattr(params, "spec", None)
+            names = getattr(params, "names", None)
+            defaults = (
+                {n: float(spec(n).default) for n in names()}
+                if callable(spec) and callable(names)
+                else None
+            )
+            self._ftp = FtpServer(self.ep.persona, params, defaults)
+        return self._ftp
+
+    def _file_transfer_protocol(
+        self, link: Link, msg: mavlink2.MAVLink_message, now_s: float
+    ) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+        replies = self.ftp_server().handle(
+            bytes(int(b) & 0xFF for b in msg.payload), link.name, src_sys, src_comp, now_s
+        )
+        for payload in replies:
+            reply = mavlink2.MAVLink_file_transfer_protocol_message(
+                0, src_sys, src_comp, list(payload)
+            )
+            self.ep.send(link, reply, now_s)

@@ -75,6 +75,16 @@ SYS_STATUS_SENSORS = (
     | SENSOR_PREARM_CHECK
 )
 """No RC receiver is simulated, so RC is not reported (as PX4 SITL without a joystick)."""
+SENSOR_GEOFENCE = 1048576
+"""MAV_SYS_STATUS_GEOFENCE (0x100000)."""
+ARDUPILOT_SYS_STATUS_HEALTH = SYS_STATUS_SENSORS | SENSOR_GEOFENCE
+"""ArduPilot's SYS_STATUS health: the geofence bit is set whenever the fence is not
+breached, also with no fence (present and enabled stay clear): ArduPilot
+``GCS_MAVLINK::update_sensor_status_flags`` sets it when ``!fence->sys_status_failed()``,
+and ``AC_Fence::sys_status_failed()`` is false when no fence is present. MAVProxy's
+fence module starts from "healthy" and says "fence breach" when the bit is clear.
+PX4's SYS_STATUS stream never sets the geofence bits (``streams/SYS_STATUS.hpp``), so
+the PX4 persona keeps SYS_STATUS_SENSORS in all three fields."""
 
 # AUTOPILOT_VERSION (checklist 1.4), less SET_POSITION_TARGET_*: the SITL does not
 # implement position/velocity set-points, and a client must not be told it does.
@@ -90,8 +100,12 @@ PX4_CAPABILITIES = (
     | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
     | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
+# ArduPilot also advertises MAVLink FTP, which it implements (GCS_FTP.cpp) and this SITL
+# serves read-only (ftp.py: @PARAM/param.pck); the checklist (1.4): "Add FTP only if you
+# implement MAVLink FTP". The PX4 persona does not: it has no files to serve.
 ARDUPILOT_CAPABILITIES = (
-    mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    mavlink2.MAV_PROTOCOL_CAPABILITY_FTP
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
     | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT
     | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
     | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
@@ -355,6 +369,10 @@ class TelemetryEncoder:
         self.persona = persona
         self.firmware = firmware
         self.home = home
+        self._health = (
+            ARDUPILOT_SYS_STATUS_HEALTH if persona == Persona.ARDUPILOT else SYS_STATUS_SENSORS
+        )
+        """SYS_STATUS onboard_control_sensors_health for the persona"""
         self._ned_frame = NedFrame(home)
         self._frame = _Frame(0.0, TelemetrySnapshot.at_rest(), self._ned_frame)
         self._cache: dict[int, mavlink2.MAVLink_message | None] = {}
@@ -461,7 +479,7 @@ class TelemetryEncoder:
         return mavlink2.MAVLink_sys_status_message, (
             SYS_STATUS_SENSORS,
             SYS_STATUS_SENSORS,
-            SYS_STATUS_SENSORS,
+            self._health,
             100,  # load [per mille]
             clamp_int(bat.voltage_v * 1000.0, 0, 65534, nan=65535),
             clamp_int(bat.current_a * 100.0, -1, 32767, nan=-1),

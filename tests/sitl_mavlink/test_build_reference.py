@@ -1,7 +1,10 @@
 """Frozen copy of the telemetry encoder before the per-frame build (the reference).
 
 Compared bit for bit with ``sitl_sim.mavlink.telemetry`` by ``test_build_equivalence``:
-do not edit (only imports and the class name differ from the original).
+do not edit (only imports and the class name differ from the original), except to follow
+a deliberate change of what goes on the wire. One so far: the ArduPilot persona's
+SYS_STATUS health carries MAV_SYS_STATUS_GEOFENCE (``ARDUPILOT_SYS_STATUS_HEALTH``, see
+``test_sys_status_geofence``).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from sitl_sim.firmware.api import Firmware, Persona
 from sitl_sim.mavlink.telemetry import (
     ARDUPILOT_CAPABILITIES,
     ARDUPILOT_SW_VERSION,
+    ARDUPILOT_SYS_STATUS_HEALTH,
     MAV_TYPE_QUADROTOR,
     MAVLINK_VERSION,
     PX4_CAPABILITIES,
@@ -198,7 +202,9 @@ class ReferenceEncoder:
         return mavlink2.MAVLink_sys_status_message(
             SYS_STATUS_SENSORS,
             SYS_STATUS_SENSORS,
-            SYS_STATUS_SENSORS,
+            ARDUPILOT_SYS_STATUS_HEALTH
+            if self.persona == Persona.ARDUPILOT
+            else SYS_STATUS_SENSORS,
             100,  # load [per mille]
             clamp_int(bat.voltage_v * 1000.0, 0, 65534, nan=65535),
             clamp_int(bat.current_a * 100.0, -1, 32767, nan=-1),
