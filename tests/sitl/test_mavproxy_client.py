@@ -223,8 +223,10 @@ def test_mavproxy_flies_the_ardupilot_persona(sitl_process: StartSitl, tmp_path:
         assert n == len(ardupilot_specs(load_gains(GAINS)))  # the whole table
         at = mp.send("param show SYSID_THISMAV")
         mp.expect(r"SYSID_THISMAV\s+1\b", 5.0, since=at)
-        at = mp.send("set streamrate 10")
-        mp.expect(r"GPS lock at", 5.0, since=at)  # GPS_RAW_INT: the streams are on
+        mp.send("set streamrate 10")
+        # GPS_RAW_INT: the streams are on. From the start of the transcript: MAVProxy may
+        # have asked for them (and printed this) before the command above
+        mp.expect(r"GPS lock at", 5.0)
 
         at = mp.send("mode GUIDED")
         mp.expect(r"DO_SET_MODE: ACCEPTED", 5.0, since=at)
