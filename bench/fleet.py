@@ -289,6 +289,11 @@ def part_a(tmpd: Path, repeats: int) -> list[int]:
     return rss_peaks
 
 
+REALTIME_HELD = 0.99
+"""A real-time SITL cannot run ahead of the wall clock: its factor is 1.00 when it keeps
+up. Below this (its end line rounds to 2 digits) it fell behind."""
+
+
 def part_b(tmpd: Path, sizes: list[int], far_peer_m: float) -> list[int]:
     """(b): growing hover fleets in lockstep, then the largest at 1x with the real-time
     clock; returns companion RSS peaks."""
@@ -299,7 +304,7 @@ def part_b(tmpd: Path, sizes: list[int], far_peer_m: float) -> list[int]:
     )
     far = f"beyond {far_peer_m:g} m at 2 Hz" if far_peer_m > 0 else "all at 10 Hz"
     print(f"(b) hover, diamond 15 m, swarm publishes at 10 Hz, far peers {far}")
-    best = 0
+    passed: list[int] = []
     print("(b)  vehicles  sim_s   wall_s   x whole run  x in flight  exit codes ok")
     for n in sizes:
         o, sampler = one_run(mission, tmpd / f"hover{n}", n, 600.0 + 30.0 * n)
@@ -310,19 +315,29 @@ def part_b(tmpd: Path, sizes: list[int], far_peer_m: float) -> list[int]:
               f"{f:11.2f}  {ok}", flush=True)  # fmt: skip
         print(cpu_line("(b)   ", sampler, sim_s or 1.0, tmpd / f"hover{n}"), flush=True)
         if f >= 1.0 and ok:
-            best = n
+            passed.append(n)
         else:
             break
+    best = passed[-1] if passed else 0
     print(f"(b) largest fleet at >= 1.0x real time in flight (lockstep, one companion per "
           f"vehicle): {best} vehicles (target >= 50)")  # fmt: skip
-    if best:
-        o, sampler = one_run(mission, tmpd / "realtime", best, 600.0 + 30.0 * best,
+    held = 0
+    for n in reversed(passed):  # the lockstep figure, checked against the wall clock
+        o, sampler = one_run(mission, tmpd / f"realtime{n}", n, 600.0 + 30.0 * n,
                              clock="realtime")  # fmt: skip
         ok = all(c == 0 for c in o.member_codes)
-        sim_s, f = sitl_end(tmpd / "realtime")
-        print(f"(b) check, {best} vehicles with the real-time clock: the SITL kept x{f:.2f}, "
-              f"every companion exit 0: {ok}", flush=True)  # fmt: skip
-        print(cpu_line("(b)   ", sampler, sim_s or 1.0, tmpd / "realtime"), flush=True)
+        sim_s, f = sitl_end(tmpd / f"realtime{n}")
+        kept = f >= REALTIME_HELD and ok
+        print(f"(b) check, {n} vehicles with the real-time clock: the SITL kept x{f:.2f}, "
+              f"every companion exit 0: {ok}: {'held' if kept else 'NOT held'} real time",
+              flush=True)  # fmt: skip
+        print(cpu_line("(b)   ", sampler, sim_s or 1.0, tmpd / f"realtime{n}"), flush=True)
+        if kept:
+            held = n
+            break
+    if passed:
+        print(f"(b) largest fleet that held real time with the real-time clock: "
+              f"{held or f'fewer than {passed[0]}'} vehicles (target >= 50)")  # fmt: skip
     return rss_peaks
 
 
