@@ -114,7 +114,7 @@ def _mission_arg(path: Path) -> Path:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from fleet.launch import run_fleet
+    from fleet.launch import NORMAL_END, run_fleet
     from fleet.setup import ClockChoice, prepare_run
 
     mission = _mission_arg(args.mission)
@@ -152,7 +152,7 @@ def _run(args: argparse.Namespace) -> int:
     code = 0
     if o.interrupted:
         code = 128 + (o.signal or signal.SIGINT)
-    elif not o.reason.startswith("all companions exited"):
+    elif not o.reason.startswith(NORMAL_END):
         code = EXIT_BROKEN
     elif any(c != 0 for c in o.member_codes):
         code = EXIT_FAILED

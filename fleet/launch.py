@@ -35,6 +35,9 @@ from typing import IO
 from fleet.setup import RunPlan
 from uavcore.localhost import stop_process
 
+NORMAL_END = "all companions exited"
+"""run.json ``reason`` of a run that ended by itself (every companion exited; the report
+reads it, fleet/report/integrity.py)."""
 SIGNAL_GRACE_S = 30.0
 """After Ctrl-C, wall seconds the companions get to command their safe state and exit."""
 _PR_SET_PDEATHSIG = 1
@@ -174,7 +177,7 @@ def run_fleet(plan: RunPlan, timeout_s: float, progress_s: float = 2.0,
     members: list[Child] = []
     status = [MemberStatus() for _ in range(plan.vehicles)]
     sim: tuple[float, float] | None = None
-    reason = "all companions exited"
+    reason = NORMAL_END
     signalled_at: float | None = None
     try:
         sitl = start_child("sitl", plan.sitl_cmd, out / "sitl.out", cwd)

@@ -36,7 +36,7 @@ from typing import cast
 import numpy as np
 
 from companion.control.gains import load_gains
-from sitl_sim.clock import ClockConfig, ClockKind
+from sitl_sim.clock import LOCKSTEP_PERIOD_RANGE_S, SPEEDUP_RANGE, ClockConfig, ClockKind
 from sitl_sim.closed_loop import LoopRates
 from sitl_sim.firmware.api import Persona
 from sitl_sim.mavlink.endpoint import PortInUseError, PortPlan
@@ -53,13 +53,16 @@ DEFAULT_AIRFRAME = ROOT / "configs" / "vehicles" / "x500_quadx.toml"
 PROG = "sitl-sim"
 ARGS = "<arguments>"
 """ConfigError's "file" for command-line options"""
-API_LOCAL, GCS_LOCAL, GCS_REMOTE = 14580, 18570, 14550
-"""PX4 SITL's port bases (before --port-offset); --api-remote-base is the fourth"""
-SPEEDUP_MIN, SPEEDUP_MAX = 0.01, 10_000.0
-"""--speedup's range (sitl_sim.clock.ClockConfig's)"""
-PERIOD_MIN_MS, PERIOD_MAX_MS, DEFAULT_PERIOD_MS = 1.0, 1000.0, 20.0
-"""--lockstep-period-ms's range and default (ClockConfig's lockstep_period_s, in ms)"""
-DEFAULT_LOCKSTEP_TIMEOUT_S = 5.0
+_PORTS, _CLOCK = PortPlan(), ClockConfig()
+API_LOCAL, GCS_LOCAL, GCS_REMOTE = (
+    _PORTS.api_local_base, _PORTS.gcs_local_base, _PORTS.gcs_remote_port)  # fmt: skip
+"""PX4 SITL's port bases before --port-offset (PortPlan's); --api-remote-base is the fourth"""
+SPEEDUP_MIN, SPEEDUP_MAX = SPEEDUP_RANGE
+"""--speedup's range (sitl_sim.clock)"""
+PERIOD_MIN_MS, PERIOD_MAX_MS = (1000.0 * x for x in LOCKSTEP_PERIOD_RANGE_S)
+DEFAULT_PERIOD_MS = 1000.0 * _CLOCK.lockstep_period_s
+"""--lockstep-period-ms's range and default (ClockConfig's, in ms)"""
+DEFAULT_LOCKSTEP_TIMEOUT_S = _CLOCK.lockstep_timeout_s
 
 
 @dataclass(frozen=True)

@@ -56,6 +56,10 @@ from dataclasses import dataclass
 from typing import Literal
 
 ClockKind = Literal["realtime", "speedup", "lockstep"]
+SPEEDUP_RANGE = (0.01, 10_000.0)
+"""Allowed speed-up factors [simulated s per wall s]."""
+LOCKSTEP_PERIOD_RANGE_S = (0.001, 1.0)
+"""Allowed lockstep tick periods [s]."""
 
 
 @dataclass(frozen=True)
@@ -74,10 +78,14 @@ class ClockConfig:
     def __post_init__(self) -> None:
         if self.kind not in ("realtime", "speedup", "lockstep"):
             raise ValueError(f"kind: {self.kind!r} is not realtime, speedup or lockstep")
-        if not (0.01 <= self.speedup <= 10_000.0):
-            raise ValueError(f"speedup: {self.speedup} must be within 0.01..10000")
-        if not (0.001 <= self.lockstep_period_s <= 1.0):
-            raise ValueError(f"lockstep_period_s: {self.lockstep_period_s} must be 0.001..1 s")
+        lo, hi = SPEEDUP_RANGE
+        if not (lo <= self.speedup <= hi):
+            raise ValueError(f"speedup: {self.speedup} must be within {lo:g}..{hi:g}")
+        lo, hi = LOCKSTEP_PERIOD_RANGE_S
+        if not (lo <= self.lockstep_period_s <= hi):
+            raise ValueError(
+                f"lockstep_period_s: {self.lockstep_period_s} must be {lo:g}..{hi:g} s"
+            )
         if self.lockstep_timeout_s <= 0.0 or self.lockstep_start_timeout_s <= 0.0:
             raise ValueError("lockstep_timeout_s: timeouts must be > 0")
 

@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 from companion.mission import MissionFile
-from fleet.report.integrity import NORMAL_END
+from fleet.launch import NORMAL_END
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from fleet.launch import NORMAL_END
 from fleet.report.logs import MemberLog, RunFolder, Table
 from fleet.report.logs import rel_path as _rel
 
@@ -49,8 +50,6 @@ TOL_TICKS = 5.0
 """... or this many of its row periods, whichever is larger."""
 PEER_END_TOL_S = 10.0
 """Tolerance [s] when only the other members' ends are known (they exit within seconds)."""
-NORMAL_END = "all companions exited"
-"""The launcher's run.json ``reason`` of a run that ended by itself."""
 
 
 @dataclass(frozen=True)
