@@ -15,7 +15,8 @@ Prints (issue 7, item 5):
     allow, so >= 1 means the fleet can keep up with the wall clock once flying; start-up
     of N processes, ~0.5 s of CPU each, is in the whole-run column); then that N once
     more with the real-time clock, as a check that the fleet flies it at 1x (the SITL's
-    kept factor, every companion's exit code);
+    kept factor in flight, from every companion's first setpoint on; every companion's
+    exit code), stepping down while it does not;
 (c) memory per companion process: resident set size (VmRSS) of every companion, sampled
     every 0.2 s during the runs; median of the per-process peaks.
 
@@ -199,10 +200,12 @@ def one_run(
 
 def sitl_end(run_dir: Path) -> tuple[float, float]:
     """(simulated s, in-flight factor) from the SITL's end line. In flight: its loop from
-    the world's start (every companion has sent its first setpoint) to its stop, the
-    lockstep wait for the companions' start-up excluded (the line's "flew at x", printed
-    since session 7; before, the factor of the whole SITL run, that wait included: up to
-    ~10 s at 40 vehicles). The real-time clock has no such wait: the whole SITL run.
+    the moment every companion had sent its first setpoint to its stop, the companions'
+    start-up excluded (the line's "flew at x"). Lockstep waits for them to start: up to
+    ~10 s at 40 vehicles (printed since session 7; before, the factor of the whole SITL
+    run, that wait included). With the real-time clock the world runs meanwhile, and on
+    2 cores N companions importing at once starve it: it falls behind the wall clock
+    while no vehicle flies yet (printed since session 9; before, the whole SITL run).
     (0, 0) when the line is missing. The launcher's progress lines come every 2 s of wall
     time, so at x10 they lag the end by up to 20 simulated seconds: not used here."""
     try:
@@ -221,8 +224,7 @@ def sitl_end(run_dir: Path) -> tuple[float, float]:
 
 _SITL_END = re.compile(r"([0-9.]+) s simulated in ([0-9.]+) s wall \(x([0-9.]+)\)")
 _SITL_CPU = re.compile(r"; CPU ([0-9.]+) ms per simulated s")
-_SITL_FLEW = re.compile(r"the world started after [0-9.]+ s of waiting for every first "
-                        r"set-point, then flew at x([0-9.]+)")  # fmt: skip
+_SITL_FLEW = re.compile(r"first set-point.{0,40}, then (?:the world )?flew at x([0-9.]+)")
 
 
 def main() -> int:
@@ -290,8 +292,9 @@ def part_a(tmpd: Path, repeats: int) -> list[int]:
 
 
 REALTIME_HELD = 0.99
-"""A real-time SITL cannot run ahead of the wall clock: its factor is 1.00 when it keeps
-up. Below this (its end line rounds to 2 digits) it fell behind."""
+"""A real-time SITL does not run ahead of the wall clock: its in-flight factor is 1.00
+when it keeps up (a little more if it was behind by under a second when the flight
+started, and caught up). Below this (its end line rounds to 2 digits) it fell behind."""
 
 
 def part_b(tmpd: Path, sizes: list[int], far_peer_m: float) -> list[int]:
@@ -328,9 +331,9 @@ def part_b(tmpd: Path, sizes: list[int], far_peer_m: float) -> list[int]:
         ok = all(c == 0 for c in o.member_codes)
         sim_s, f = sitl_end(tmpd / f"realtime{n}")
         kept = f >= REALTIME_HELD and ok
-        print(f"(b) check, {n} vehicles with the real-time clock: the SITL kept x{f:.2f}, "
-              f"every companion exit 0: {ok}: {'held' if kept else 'NOT held'} real time",
-              flush=True)  # fmt: skip
+        print(f"(b) check, {n} vehicles with the real-time clock: the SITL kept x{f:.2f} "
+              f"in flight (x{sim_s / o.wall_s:.2f} whole run), every companion exit 0: {ok}: "
+              f"{'held' if kept else 'NOT held'} real time", flush=True)  # fmt: skip
         print(cpu_line("(b)   ", sampler, sim_s or 1.0, tmpd / f"realtime{n}"), flush=True)
         if kept:
             held = n

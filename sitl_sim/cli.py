@@ -41,7 +41,7 @@ from sitl_sim.closed_loop import LoopRates
 from sitl_sim.firmware.api import Persona
 from sitl_sim.mavlink.endpoint import PortInUseError, PortPlan
 from sitl_sim.physics.wind import Wind
-from sitl_sim.server import Sitl, SitlConfig
+from sitl_sim.server import RunSummary, Sitl, SitlConfig
 from sitl_sim.world_config import load_world
 from uavcore.airframe import load_airframe
 from uavcore.cli import EXIT_USAGE, run_cli
@@ -466,12 +466,7 @@ def _main(argv: list[str] | None) -> int:
             f"(x{summary.sim_time_s / max(wall, 1e-9):.1f}), "
             f"{summary.contacts} collisions, {summary.lockstep_dropouts} lockstep drop-outs"
             + (f", {summary.lockstep_ended} companions ended" if summary.lockstep_ended else "")
-            + (
-                f"; the world started after {summary.start_wait_s:.2f} s of waiting for every "
-                f"first set-point, then flew at x{summary.flight_factor:.2f}"
-                if cfg.clock.kind == "lockstep" and summary.start_wait_s > 0.0
-                else ""
-            )
+            + _flight_phrase(cfg.clock.kind, summary)
             + (
                 f"; CPU {summary.cpu_ms_per_sim_s:.1f} ms per simulated s"
                 if summary.sim_time_s > summary.start_sim_s
@@ -480,6 +475,30 @@ def _main(argv: list[str] | None) -> int:
             flush=True,
         )
     return 0
+
+
+def _flight_phrase(kind: str, summary: RunSummary) -> str:
+    """The end line's account of the flight, the companions' start-up left out (the
+    in-flight factor bench/fleet.py reads), and of time a paced clock gave up on."""
+    text = ""
+    if summary.start_wait_s > 0.0:
+        if kind == "lockstep":
+            text = (
+                f"; the world started after {summary.start_wait_s:.2f} s of waiting for every "
+                f"first set-point, then flew at x{summary.flight_factor:.2f}"
+            )
+        else:
+            text = (
+                f"; every vehicle had its first set-point after {summary.start_wait_s:.2f} s "
+                f"(t={summary.start_sim_s:.2f} s), then the world flew at "
+                f"x{summary.flight_factor:.2f}"
+            )
+    if summary.paced_lost_s > 0.0:
+        text += (
+            f"; it fell more than 1 s behind its clock and gave up, in all, "
+            f"{summary.paced_lost_s:.2f} s of simulated time"
+        )
+    return text
 
 
 def main(argv: list[str] | None = None) -> int:

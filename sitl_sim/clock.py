@@ -107,6 +107,8 @@ class Pacer:
         self._wall0 = time.monotonic()
         self._sim0 = 0.0
         self.slept_s = 0.0
+        self.lost_s = 0.0
+        """simulated time [s] given up on by falling more than 1 s behind, in all"""
 
     def restart(self, sim_s: float) -> None:
         """Start pacing from simulated time ``sim_s`` now (after a pause, e.g. lockstep start)."""
@@ -124,6 +126,7 @@ class Pacer:
             self.slept_s += delay
         elif delay < -1.0:
             # More than a second behind: do not try to catch up in a burst later.
+            self.lost_s += -delay * self.factor
             self.restart(sim_s)
 
     def achieved_factor(self, sim_s: float) -> float:

@@ -112,13 +112,17 @@ class RunSummary:
     """participants no longer waited for because their companion said it powers off"""
     reason: str = ""
     start_wait_s: float = 0.0
-    """lockstep: wall time [s] of ``wall_time_s`` the world waited, before its first
-    tick, for every participant's first set-point (the companions' start-up)"""
+    """wall time [s] of ``wall_time_s`` before every vehicle had its first set-point (the
+    companions' start-up). Lockstep: the world waited for them before its first tick.
+    Real time, speed-up: the world ran meanwhile; 0 while some vehicle has none."""
     start_sim_s: float = 0.0
-    """lockstep: the simulated time [s] when the world started"""
+    """the simulated time [s] at that moment (lockstep: when the world started)"""
+    paced_lost_s: float = 0.0
+    """real time, speed-up: simulated time [s] the clock gave up on, in all, each time it
+    fell more than a second behind its pace (``Pacer.lost_s``)"""
     loop_cpu_s: float = 0.0
-    """this process's CPU time (user + system) from the world's start (lockstep: after
-    the start-up wait) to the loop's end [s]"""
+    """this process's CPU time (user + system) from ``start_wait_s`` (every vehicle has
+    had its first set-point; before it, if none ever has) to the loop's end [s]"""
 
     @property
     def cpu_ms_per_sim_s(self) -> float:
@@ -132,8 +136,10 @@ class RunSummary:
 
     @property
     def flight_factor(self) -> float:
-        """Simulated s per wall s since the world started: the real-time factor without
-        the wait for the companions' start-up (lockstep; else ``real_time_factor``)."""
+        """Simulated s per wall s since every vehicle had its first set-point: the
+        real-time factor without the companions' start-up (``real_time_factor`` if no
+        vehicle ever had one). Lockstep: since the world started. Real time: 1.00 when
+        the world kept up with the wall clock in flight (it cannot run ahead)."""
         wall_s = self.wall_time_s - self.start_wait_s
         return (self.sim_time_s - self.start_sim_s) / wall_s if wall_s > 0 else float("nan")
 
@@ -492,8 +498,17 @@ class Sitl:
                 self.pipeline = Pipeline(self, frames_per_tick)
                 self.pipeline.run(clock.lockstep_timeout_s, progress, progress_period_s, wall0)
             else:
+                endpoints = self.endpoints
+                started = False
                 while self.cfg.duration_s is None or self.now_s < self.cfg.duration_s - 1e-9:
                     self.frame()
+                    if not started and all(
+                        ep.last_setpoint_time_boot_ms is not None for ep in endpoints
+                    ):  # every vehicle's companion flies it: the flight from here on
+                        started = True
+                        self.summary.start_wait_s = time.monotonic() - wall0
+                        self.summary.start_sim_s = self.now_s
+                        cpu0 = time.process_time()
                     pacer.wait_until(self.now_s)
                     if progress is not None and time.monotonic() >= next_progress:
                         next_progress += progress_period_s
@@ -505,6 +520,7 @@ class Sitl:
             self.summary.sim_time_s = self.now_s
             self.summary.wall_time_s = time.monotonic() - wall0
             self.summary.loop_cpu_s = time.process_time() - cpu0
+            self.summary.paced_lost_s = pacer.lost_s
         return self.summary
 
     def close(self) -> None:

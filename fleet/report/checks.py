@@ -199,6 +199,9 @@ def evaluate(metrics: dict[str, Any], mission: MissionFile) -> list[Check]:
                 "criteria.separation_error_max_m",
                 f"X {ex:.3f} m, Y {ey:.3f} m, from mission time {_s(t_ss)} s"
                 if worst is not None
+                else f"no sample while following from mission time {_s(t_ss)} s on (it never "
+                "stayed in the band, so the steady state starts at the convergence deadline)"
+                if fol["samples_used"] and fol["convergence_time_s"] is None
                 else "no sample while following",
             )
         )

@@ -389,6 +389,23 @@ def test_slow_convergence_fails(tmp_path: Path) -> None:
     assert any(f.startswith("steady-state separation error, member1") for f in fails)
 
 
+def test_never_converged_follower_is_said_so_not_sampleless(tmp_path: Path) -> None:
+    """A follower that never stays in the band is judged from the convergence deadline
+    on; a run that ends before it has no steady-state sample, and the failure says why
+    (it used to say "no sample while following", for a member that had followed)."""
+    write_run(tmp_path / "run", errors=(_zero, lambda t: np.array([3.0, 0.0, 0.0]), _f2_err))
+    mission = tmp_path / "run" / "mission.toml"
+    text = mission.read_text()
+    assert "convergence_time_max_s = 30.0" in text
+    mission.write_text(
+        text.replace("convergence_time_max_s = 30.0", "convergence_time_max_s = 900.0")
+    )
+    fails = _failures(tmp_path / "run")
+    (ss,) = [f for f in fails if f.startswith("steady-state separation error, member1")]
+    assert "from mission time 900.00 s on (it never stayed in the band" in ss, ss
+    assert any(f.startswith("convergence time, member1") and "never stayed" in f for f in fails)
+
+
 def test_shape_change_uses_the_held_slot_and_skips_the_transition(tmp_path: Path) -> None:
     write_run(tmp_path / "run", obstacles=False, shape_change=True)
     a = analyse_run(tmp_path / "run")

@@ -20,7 +20,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.control.gains import load_gains
-from sitl_sim.clock import ClockConfig, ClockKind
+from sitl_sim.clock import ClockConfig, ClockKind, Pacer
 from sitl_sim.mavlink.endpoint import PortPlan
 from sitl_sim.server import Sitl, SitlConfig
 from tests.sitl.conftest import ROOT, SitlProcess, free_port_offset
@@ -317,4 +317,56 @@ def test_lockstep_summary_keeps_the_start_up_wait_apart() -> None:
     finally:
         timer.cancel()
         link.close()
+        sitl.close()
+
+
+def test_pacer_counts_the_time_it_gives_up_on(monkeypatch: pytest.MonkeyPatch) -> None:
+    """More than a second behind, the pacer restarts from where the world is and counts
+    the simulated time it gave up (x2: twice the wall seconds); less, it catches up."""
+    now = [100.0]
+    monkeypatch.setattr(time, "monotonic", lambda: now[0])
+    monkeypatch.setattr(time, "sleep", lambda s: now.__setitem__(0, now[0] + s))
+    pacer = Pacer(2.0)
+    pacer.restart(0.0)
+    now[0] += 0.9  # 0.9 s behind the pace of sim 0.0: caught up, nothing lost
+    pacer.wait_until(0.0)
+    assert pacer.lost_s == 0.0
+    now[0] += 2.6  # 2.5 s behind the pace of sim 2.0 (due at wall 101.0)
+    pacer.wait_until(2.0)
+    assert pacer.lost_s == pytest.approx(5.0)  # 2.5 wall s at x2
+    pacer.wait_until(3.0)  # paced from sim 2.0 at wall 103.5 on: sleeps 0.5 s
+    assert now[0] == pytest.approx(104.0) and pacer.lost_s == pytest.approx(5.0)
+
+
+def test_realtime_summary_keeps_the_start_up_apart() -> None:
+    """With the real-time clock the world runs while its companions start; the summary
+    marks when every vehicle had its first set-point, and ``flight_factor`` counts from
+    there (bench/fleet.py's in-flight figure): about 1 when the world kept up."""
+    sitl, offset = _in_process_sitl("realtime", duration_s=0.6)
+    (link,) = links_for(offset, 1)
+    late_s = 0.3
+    timer = threading.Timer(late_s, lambda: link.setpoint(300, Setpoint(thrust=0.0)))
+    try:
+        timer.start()
+        s = sitl.run()
+        assert s.start_wait_s >= late_s and late_s - 0.05 <= s.start_sim_s < 0.6
+        wall_s = s.wall_time_s - s.start_wait_s
+        assert s.flight_factor == pytest.approx((s.sim_time_s - s.start_sim_s) / wall_s)
+        assert 0.8 < s.flight_factor < 1.05  # 0.3 s of flight: scheduling noise allowed
+        assert s.paced_lost_s == 0.0
+        assert 0.0 < s.loop_cpu_s < wall_s + 0.05  # the flight's CPU only
+    finally:
+        timer.cancel()
+        link.close()
+        sitl.close()
+
+
+def test_realtime_summary_without_a_client_counts_the_whole_run() -> None:
+    """No companion ever sends a set-point (a GCS alone): no start mark, the whole run."""
+    sitl, _ = _in_process_sitl("realtime", duration_s=0.2)
+    try:
+        s = sitl.run()
+        assert s.start_wait_s == 0.0 and s.start_sim_s == 0.0
+        assert s.flight_factor == pytest.approx(s.real_time_factor)
+    finally:
         sitl.close()
