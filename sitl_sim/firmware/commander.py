@@ -536,18 +536,26 @@ class VehicleFirmware:
 
     def _cmd_takeoff(self, p7: float, now_s: float) -> CommandOut:
         if self._px4:
+            # as PX4's navigator (Takeoff::set_takeoff_position): param7 is AMSL; NaN
+            # climbs MIS_TAKEOFF_ALT above where the vehicle is; a target below it is
+            # accepted and held where it is ("not descending")
+            height_m = -float(self._snap.pos_ned_m[2])
             if math.isfinite(p7):
                 alt = p7 - self.home_alt_amsl_m
             else:
-                alt = self.params.get("MIS_TAKEOFF_ALT")
-            if alt < 0.5:
-                return self._refuse("Takeoff denied: altitude below 0.5 m")
+                alt = height_m + self.params.get("MIS_TAKEOFF_ALT")
+                self._emit(
+                    Severity.INFO,
+                    f"Using default takeoff altitude: {self.params.get('MIS_TAKEOFF_ALT'):.1f} m",
+                )
+            if alt < height_m:
+                alt = height_m
+                self._emit(Severity.CRITICAL, "Already higher than takeoff altitude")
             mode = M.mode_for_behaviour(self.persona, Behaviour.TAKEOFF)
             self._failsafe = False
             if self._mode != mode:
                 self._enter_mode(mode)
             self._start_takeoff(alt)
-            self._emit(Severity.INFO, f"Takeoff to {alt:.1f} meters above home")
             return CommandOut(MavResult.ACCEPTED)
         if self._mode.behaviour != Behaviour.GUIDED:
             return self._refuse("Takeoff: mode is not GUIDED")

@@ -354,6 +354,29 @@ def test_ardupilot_takeoff_rules() -> None:
     assert c.cmd(Cmd.NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == MavResult.ACCEPTED
 
 
+def test_px4_takeoff_below_the_vehicle_is_accepted_and_holds_there() -> None:
+    """As PX4's navigator: NAV_TAKEOFF to an AMSL altitude below the vehicle is accepted,
+    says "Already higher than takeoff altitude" and does not descend (it was refused)."""
+    c = Clock(make_firmware("px4", home_alt_amsl_m=488.0))
+    c.cmd(Cmd.COMPONENT_ARM_DISARM, 1)
+    c.airborne()  # at 10 m above home
+    assert c.cmd(Cmd.NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 488.0 + 5.0) == MavResult.ACCEPTED
+    c.run(0.5)
+    assert (Severity.CRITICAL, "Already higher than takeoff altitude") in c.texts
+    assert c.fw.heartbeat().mode_name == "AUTO.LOITER"  # take-off done at once: Hold
+    assert c.fw._goal[2] == pytest.approx(-10.0)  # held where it is, not 5 m
+
+
+def test_px4_takeoff_without_altitude_climbs_mis_takeoff_alt_from_where_it_is() -> None:
+    c = Clock(make_firmware("px4", home_alt_amsl_m=488.0))
+    c.cmd(Cmd.COMPONENT_ARM_DISARM, 1)
+    c.airborne()
+    assert c.cmd(Cmd.NAV_TAKEOFF) == MavResult.ACCEPTED  # param7 NaN
+    c.run(0.1)
+    assert (Severity.INFO, "Using default takeoff altitude: 2.5 m") in c.texts
+    assert c.fw._goal[2] == pytest.approx(-12.5)
+
+
 def test_unknown_command_is_none() -> None:
     fw = make_firmware("px4")
     assert fw.handle_command(command(31000), 0.0) is None
