@@ -15,8 +15,9 @@ Prints (issue 7, item 5):
     allow, so >= 1 means the fleet can keep up with the wall clock once flying; start-up
     of N processes, ~0.5 s of CPU each, is in the whole-run column); then that N once
     more with the real-time clock, as a check that the fleet flies it at 1x (the SITL's
-    kept factor in flight, from every companion's first setpoint on; every companion's
-    exit code), stepping down while it does not;
+    kept factor in flight, from every companion's first setpoint on; the share of its
+    50 Hz ticks every companion ran; every companion's exit code), stepping down while
+    it does not;
 (c) memory per companion process: resident set size (VmRSS) of every companion, sampled
     every 0.2 s during the runs; median of the per-process peaks.
 
@@ -297,6 +298,26 @@ when it keeps up (a little more if it was behind by under a second when the flig
 started, and caught up). Below this (its end line rounds to 2 digits) it fell behind."""
 
 
+TICKS_KEPT_HELD = 0.99
+"""With the real-time clock each companion ticks on the wall clock, and one that falls a
+whole period behind skips to the next tick (companion/runtime/clock.py): a fleet holds
+real time only if every companion ran at least this share of its 50 Hz ticks in flight
+(summary.json ``loop_cpu.ticks_kept``; 1.00 at 3 vehicles)."""
+
+
+def ticks_kept(run_dir: Path) -> list[float]:
+    """Each member's ``loop_cpu.ticks_kept`` (summary.json), where it is recorded."""
+    out = []
+    for summary in sorted(run_dir.glob("member*/summary.json")):
+        try:
+            cpu = json.loads(summary.read_text()).get("loop_cpu") or {}
+        except (OSError, ValueError):
+            continue
+        if cpu.get("ticks_kept") is not None:
+            out.append(float(cpu["ticks_kept"]))
+    return out
+
+
 def part_b(tmpd: Path, sizes: list[int], far_peer_m: float) -> list[int]:
     """(b): growing hover fleets in lockstep, then the largest at 1x with the real-time
     clock; returns companion RSS peaks."""
@@ -330,10 +351,14 @@ def part_b(tmpd: Path, sizes: list[int], far_peer_m: float) -> list[int]:
                              clock="realtime")  # fmt: skip
         ok = all(c == 0 for c in o.member_codes)
         sim_s, f = sitl_end(tmpd / f"realtime{n}")
-        kept = f >= REALTIME_HELD and ok
+        share = ticks_kept(tmpd / f"realtime{n}")
+        low = min(share) if len(share) == n else 0.0
+        kept = f >= REALTIME_HELD and low >= TICKS_KEPT_HELD and ok
+        ticks = (f"companions ran {100 * low:.1f} % (least) / {100 * statistics.median(share):.1f} "
+                 "% (median) of their ticks" if share else "no companion tick count")  # fmt: skip
         print(f"(b) check, {n} vehicles with the real-time clock: the SITL kept x{f:.2f} "
-              f"in flight (x{sim_s / o.wall_s:.2f} whole run), every companion exit 0: {ok}: "
-              f"{'held' if kept else 'NOT held'} real time", flush=True)  # fmt: skip
+              f"in flight (x{sim_s / o.wall_s:.2f} whole run), {ticks}, every companion exit "
+              f"0: {ok}: {'held' if kept else 'NOT held'} real time", flush=True)  # fmt: skip
         print(cpu_line("(b)   ", sampler, sim_s or 1.0, tmpd / f"realtime{n}"), flush=True)
         if kept:
             held = n

@@ -232,17 +232,22 @@ class FlightLoop:
         """summary.json's ``loop_cpu``: the CPU this process used from its first control
         tick to the loop's end (time.process_time(), every thread: user + system) per
         tick [ms] and per second of loop time [ms/s] (autopilot time; simulated time
-        with a SITL), so start-up and the logs' closing are left out. None when the loop
-        did not end or ran no tick."""
+        with a SITL), so start-up and the logs' closing are left out. ``ticks_kept``: the
+        ticks run per tick due over that span (1 at the loop's rate; below when ticks were
+        missed: a wall-clock loop that fell a period behind skips to the next one). None
+        when the loop did not end or ran no tick."""
         first, last, cpu_s = self._first_tick, self.last_tick, self.loop_cpu_s
         if first is None or last is None or cpu_s is None or self.ticks == 0:
             return None
         span_s = last.t_s - first.t_s
+        due = span_s / self.ticker.period_s + 1.0
         return {
             "ticks": self.ticks,
             "cpu_s": round(cpu_s, 6),
             "cpu_ms_per_tick": round(1000.0 * cpu_s / self.ticks, 4),
             "cpu_ms_per_loop_s": round(1000.0 * cpu_s / span_s, 2) if span_s > 0 else None,
+            "span_s": round(span_s, 3),
+            "ticks_kept": round(self.ticks / due, 4),
         }
 
     def _send(

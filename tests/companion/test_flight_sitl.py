@@ -87,6 +87,7 @@ def test_px4_lockstep_flight(
     assert cpu["cpu_ms_per_tick"] == pytest.approx(1000.0 * cpu["cpu_s"] / cpu["ticks"], rel=2e-3)
     span_s = 0.02 * (cpu["ticks"] - 1)  # one tick per 20 ms of autopilot time, none missed
     assert cpu["cpu_ms_per_loop_s"] == pytest.approx(1000.0 * cpu["cpu_s"] / span_s, rel=1e-2)
+    assert cpu["span_s"] == pytest.approx(span_s, abs=1e-3) and cpu["ticks_kept"] == 1.0
 
 
 def test_ardupilot_speedup_flight(
