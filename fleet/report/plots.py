@@ -7,6 +7,11 @@ equal scale. The *safety region* drawn round an obstacle is the set of points wi
 safety distance s_d of the rectangle (the rectangle grown by s_d, rounded corners): what
 every member must stay out of. Detour circles (radius r_c + s_d + extent + margin) are
 dashed.
+
+Fleets of more than ``MANY_MEMBERS`` members: a legend naming every member would cover
+the plot, and ten colours repeat. Member lines then take one colour each from a
+sequential map, read on a colour bar ("member"); the legend keeps the line styles and
+the leader; pair distances are drawn thin and grey, under their minimum.
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import BoundaryNorm
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon, Rectangle
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
@@ -34,6 +41,11 @@ from fleet.report.metrics import clearance_series_m, pair_distances_m
 DPI = 150
 REF_DT_S = 0.1
 """Sampling of the planned troop path for the plots [s]."""
+MANY_MEMBERS = 10
+"""Above this many members no member is named in a legend (module docstring)."""
+MANY_PAIRS = 15
+"""Above this many pairs the distance figure names no pair."""
+_MEMBER_CMAP = "viridis"
 
 
 @dataclass(frozen=True)
@@ -56,6 +68,41 @@ class _Ref:
 
 def _colour(k: int) -> Any:
     return plt.get_cmap("tab10")(k % 10)
+
+
+def _many(flight: Flight) -> bool:
+    return len(flight.members) > MANY_MEMBERS
+
+
+def _member_colour(i: int, flight: Flight) -> Any:
+    """Member index ``i``'s colour: tab10, or the sequential map for a large fleet."""
+    if not _many(flight):
+        return _colour(i)
+    return plt.get_cmap(_MEMBER_CMAP)(i / max(len(flight.members) - 1, 1))
+
+
+def _member_label(run: RunFolder, i: int, flight: Flight) -> str | None:
+    """Member ``i``'s legend label; for a large fleet only the leader's (module doc)."""
+    if _many(flight) and i != _main_leader(flight):
+        return None
+    return _name(run, i, flight)
+
+
+def _member_colourbar(
+    fig: Figure, ax: Any, run: RunFolder, flight: Flight, pad: float = 0.02
+) -> None:
+    """A large fleet's colour bar: which colour is which member (nothing otherwise);
+    ``pad``: its gap from the axes (fraction of their width; 3-D axes need more)."""
+    if not _many(flight):
+        return
+    n = len(flight.members)
+    cmap = plt.get_cmap(_MEMBER_CMAP, n)
+    mappable = ScalarMappable(norm=BoundaryNorm(np.arange(n + 1) - 0.5, n), cmap=cmap)
+    step = max(1, math.ceil(n / 12))
+    ticks = list(range(0, n, step))
+    bar = fig.colorbar(mappable, ax=ax, ticks=ticks, shrink=0.8, pad=pad)
+    bar.ax.set_yticklabels([str(run.members[i].member) for i in ticks])
+    bar.set_label("member")
 
 
 def _name(run: RunFolder, i: int, flight: Flight) -> str:
@@ -262,13 +309,15 @@ def _paths_2d(run: RunFolder, flight: Flight, ref: _Ref | None, out: Path) -> Fi
         ax.plot(ref.pos_ned_m[:, 0], ref.pos_ned_m[:, 1], "k:", lw=1.2, label="troop path P(t)")
     for i in range(len(s.pos_ned_m)):
         p = np.where(s.airborne[i][:, None], s.pos_ned_m[i], np.nan)
-        ax.plot(p[:, 0], p[:, 1], color=_colour(i), lw=1.3, label=_name(run, i, flight))
+        c = _member_colour(i, flight)
+        ax.plot(p[:, 0], p[:, 1], color=c, lw=1.3, label=_member_label(run, i, flight))
         good = np.flatnonzero(s.airborne[i])
         if len(good):
-            ax.plot(*p[good[0], :2], "o", color=_colour(i), ms=5)
-            ax.plot(*p[good[-1], :2], "x", color=_colour(i), ms=6)
+            ax.plot(*p[good[0], :2], "o", color=c, ms=5)
+            ax.plot(*p[good[-1], :2], "x", color=c, ms=6)
     _formation_snapshots(ax, flight)
     ax.set_aspect("equal", adjustable="datalim")
+    _member_colourbar(fig, ax, run, flight)
     return _finish(
         fig, ax, out / "fig05_paths_2d.png",
         "Fig 5 (and Fig 13 in plan view): troop paths in 2-D", "X north [m]", "Y east [m]",
@@ -295,16 +344,11 @@ def _formation_snapshots(ax: Axes, flight: Flight, every_s: float = 20.0) -> Non
         if not np.all(s.airborne[:, j]):
             continue
         p = s.pos_ned_m[:, j, :2]
-        ax.add_patch(
-            Polygon(
-                p,
-                closed=True,
-                fill=False,
-                ec="0.5",
-                lw=0.8,
-                label="troop every 20 s" if k == 0 else None,
-            )
-        )
+        label = "troop every 20 s" if k == 0 else None
+        if _many(flight):  # a polygon through many members in their order is a zigzag
+            ax.plot(p[:, 0], p[:, 1], "^", color="0.5", ms=3, label=label)
+            continue
+        ax.add_patch(Polygon(p, closed=True, fill=False, ec="0.5", lw=0.8, label=label))
 
 
 def _box(o: RectangleObstacle, top_m: float) -> list[list[tuple[float, float, float]]]:
@@ -360,7 +404,8 @@ def _paths_3d(run: RunFolder, flight: Flight, ref: _Ref | None, out: Path) -> Fi
         )
     for i in range(len(s.pos_ned_m)):
         p = np.where(s.airborne[i][:, None], s.pos_ned_m[i], np.nan)
-        ax.plot(p[:, 0], p[:, 1], -p[:, 2], color=_colour(i), lw=1.2, label=_name(run, i, flight))
+        ax.plot(p[:, 0], p[:, 1], -p[:, 2], color=_member_colour(i, flight), lw=1.2,
+                label=_member_label(run, i, flight))  # fmt: skip
     if run.plan is not None and run.plan.obstacles:
         ax.plot([], [], "s", color="0.4", alpha=0.6, label="obstacle (up to its height)")
     _box_aspect_3d(ax)
@@ -371,6 +416,7 @@ def _paths_3d(run: RunFolder, flight: Flight, ref: _Ref | None, out: Path) -> Fi
     title = "Fig 6 / Fig 13: troop paths in 3-D" if has_obs else "Fig 6: troop paths in 3-D"
     ax.set_title(title)
     ax.legend(loc="upper left", fontsize=8)
+    _member_colourbar(fig, ax, run, flight, pad=0.12)
     path = out / "fig06_paths_3d.png"
     _save(fig, path)
     return FigureFile(
@@ -392,6 +438,7 @@ def _separation(
     k = len(tm)
     li = np.maximum(flight.leader, 0)
     lpos = np.stack([m.pos_ned_m for m in flight.members])[li, np.arange(k)]
+    many = _many(flight)
     for axis, fig_no, what in ((0, 7, "X (north)"), (1, 8, "Y (east)")):
         fig, ax = plt.subplots(figsize=(8, 4.5))
         for i, m in enumerate(flight.members):
@@ -400,20 +447,20 @@ def _separation(
                 continue
             sep = np.where(follow, m.pos_ned_m[:, axis] - lpos[:, axis], np.nan)
             des = flight.desired_ned_m[i][:, axis]
-            c = _colour(i)
-            ax.plot(tm, sep, color=c, lw=1.3, label=f"member {m.member} - leader")
-            ax.plot(
-                tm, des, color=c, ls="--", lw=1.0, label=f"member {m.member} desired (slot offset)"
-            )
-            ax.fill_between(
-                tm,
-                des - band_m,
-                des + band_m,
-                color=c,
-                alpha=0.15,
-                lw=0,
-                label=f"desired ± {band_m:g} m",
-            )
+            c = _member_colour(i, flight)
+            ax.plot(tm, sep, color=c, lw=1.3, label=None if many else f"member {m.member} - leader")
+            ax.plot(tm, des, color=c, ls="--", lw=1.0,
+                    label=None if many else f"member {m.member} desired (slot offset)")  # fmt: skip
+            ax.fill_between(tm, des - band_m, des + band_m, color=c, alpha=0.15, lw=0,
+                            label=None if many else f"desired ± {band_m:g} m")  # fmt: skip
+        if many:  # the line styles, once: the colour bar tells the members apart
+            ax.plot([], [], color="0.3", lw=1.3, label="member - leader")
+            ax.plot([], [], color="0.3", ls="--", lw=1.0, label="desired (slot offset)")
+            ax.fill_between([], [], [], color="0.3", alpha=0.15, lw=0,
+                            label=f"desired ± {band_m:g} m")  # fmt: skip
+            _member_colourbar(fig, ax, run, flight)
+        for i, m in enumerate(flight.members):
+            c = _member_colour(i, flight)
             conv = metrics["followers"].get(f"member{m.member}", {}).get("convergence_time_s")
             if conv is not None:
                 ax.axvline(conv, color=c, ls=":", lw=1.0)
@@ -454,7 +501,9 @@ def _velocities(run: RunFolder, flight: Flight, ref: _Ref | None, out: Path) -> 
         for i, m in enumerate(flight.members):
             up = np.interp(flight.t_s, air.t_s, air.airborne[i].astype(float)) > 0.5
             v = np.where(up, m.vel_ned_m_s[:, axis], np.nan)
-            ax.plot(tm, v, color=_colour(i), lw=1.1, label=_name(run, i, flight))
+            ax.plot(tm, v, color=_member_colour(i, flight), lw=1.1,
+                    label=_member_label(run, i, flight))  # fmt: skip
+        _member_colourbar(fig, ax, run, flight)
         name = f"fig{fig_no:02d}_velocity_{'xy'[axis]}.png"
         files.append(
             _finish(
@@ -484,14 +533,19 @@ def _distance(
             np.nan,
             np.nanmin(np.where(np.isnan(stack), np.inf, stack), axis=0),
         )
-    for (i, j), d in pairs.items():
-        ax.plot(
-            s.mission_t_s,
-            d,
-            lw=0.8,
-            alpha=0.6,
-            label=f"members {run.members[i].member}-{run.members[j].member}",
-        )
+    if len(pairs) > MANY_PAIRS:  # thin and grey: the minimum is what the figure is for
+        for k, d in enumerate(pairs.values()):
+            ax.plot(s.mission_t_s, d, color="0.6", lw=0.5, alpha=0.35,
+                    label=f"each pair ({len(pairs)})" if k == 0 else None)  # fmt: skip
+    else:
+        for (i, j), d in pairs.items():
+            ax.plot(
+                s.mission_t_s,
+                d,
+                lw=0.8,
+                alpha=0.6,
+                label=f"members {run.members[i].member}-{run.members[j].member}",
+            )
     ax.plot(s.mission_t_s, low, "k", lw=1.5, label="minimum over pairs")
     if limit_m is not None:
         ax.axhline(limit_m, color="r", ls="--", label=f"protected region {limit_m:g} m")

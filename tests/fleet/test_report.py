@@ -56,9 +56,9 @@ cruise_speed_m_s = 4.0
 hold_after_s = 1.0
 
 [formation]
-vehicles = 3
-shape = "paper"
-spacing_m = 10.0
+vehicles = {vehicles}
+shape = "{shape}"
+spacing_m = {spacing}
 min_separation_m = 10.0
 transition_s = 8.0
 {events}
@@ -121,8 +121,8 @@ def write_run(
     root: Path,
     obstacles: bool = True,
     shape_change: bool = False,
-    errors: tuple[Error, Error, Error] = (_zero, _f1_err, _f2_err),
-    exit_codes: tuple[int, int, int] = (0, 0, 0),
+    errors: tuple[Error, ...] = (_zero, _f1_err, _f2_err),
+    exit_codes: tuple[int, ...] | None = None,
     events: list[dict[str, object]] | None = None,
     run_json: bool = True,
     clock_offset_s: float = 0.0,
@@ -134,19 +134,24 @@ def write_run(
     whose reference is P(t)); ``shape_change`` switches to line at 15 m at t = 30 s, with
     the offsets blended and a 3 m X error during the 8 s transition. ``clock_offset_s``
     puts member 2 on its own autopilot clock; ``crash_member2_s`` cuts member 2's logs
-    at that autopilot time.
+    at that autopilot time. One member per entry of ``errors``: three fly the paper's
+    triangle, more a line at 10 m (no ``obstacles`` then: the detour is planned for the
+    paper's troop).
     """
-    text = MISSION.format(events=SHAPE_EVENT if shape_change else "",
-                          obstacles=OBSTACLE if obstacles else "")  # fmt: skip
+    n = len(errors)
+    exit_codes = exit_codes or (0,) * n
+    shape, spacing = ("paper", 10.0) if n == 3 else ("line", 15.0)
+    text = MISSION.format(events=SHAPE_EVENT if shape_change else "", vehicles=n, shape=shape,
+                          spacing=spacing, obstacles=OBSTACLE if obstacles else "")  # fmt: skip
     root.mkdir(parents=True, exist_ok=True)
     (root / "mission.toml").write_text(text)
     mission = load_mission(root / "mission.toml")
     plan = troop_plan(mission)
     ref = plan.path.reference
     dur = plan.path.duration_s
-    paper, line = plan.offsets("paper", 10.0), plan.offsets("line", 15.0)
+    paper, line = plan.offsets(shape, spacing), plan.offsets("line", 15.0)
     t_ap = np.round(np.arange(0.5, T0_S + dur + 4.0, DT_S), 6)
-    n, k = 3, len(t_ap)
+    k = len(t_ap)
     pos = np.zeros((n, k, 3))
     vel = np.zeros((n, k, 3))
     refs = np.full((n, k, 3), np.nan)
@@ -210,8 +215,8 @@ def write_run(
                 t, tm = t0 + shift, t0 - T0_S
                 late = shape_change and tm >= 30.0
                 w.writerow([f"{t:.3f}", round(t * 1000), 6, "lead" if m == 0 else "follow", 0,
-                            f"{tm:.3f}", m, "line" if late else "paper", int(late),
-                            15 if late else 10, 2, 0, 0, 0, 0, -10])  # fmt: skip
+                            f"{tm:.3f}", m, "line" if late else shape, int(late),
+                            15 if late else spacing, 2, 0, 0, 0, 0, -10])  # fmt: skip
         summary = {"exit_code": exit_codes[m], "exit_reason": "mission complete"}
         (d / "summary.json").write_text(json.dumps(summary))
     sitl = root / "sitl"
@@ -226,7 +231,7 @@ def write_run(
     lines = [json.dumps(e) for e in (events or [])]
     (sitl / "events.jsonl").write_text("".join(line + "\n" for line in lines))
     if run_json:
-        info = {"mission": "mission.toml", "vehicles": 3, "clock": "lockstep",
+        info = {"mission": "mission.toml", "vehicles": n, "clock": "lockstep",
                 "wall_time_s": 20.0, "sim_time_s": float(t_ap[-1]), "sitl_dir": "sitl",
                 "reason": "all companions exited", "interrupted": False, "sitl_exit_code": 0,
                 "members": [{"member": m, "dir": f"member{m}", "exit_code": exit_codes[m]}
@@ -460,7 +465,9 @@ def test_not_a_run_folder_is_one_clear_error(tmp_path: Path, case: str) -> None:
     root.mkdir()
     expect = "mission.toml"
     if case in ("no_members", "bad_loop"):
-        (root / "mission.toml").write_text(MISSION.format(events="", obstacles=""))
+        (root / "mission.toml").write_text(
+            MISSION.format(events="", obstacles="", vehicles=3, shape="paper", spacing=10.0)
+        )
         expect = "member"
     if case == "bad_loop":
         (root / "member0").mkdir()
@@ -490,3 +497,53 @@ def test_sample_troop_run(tmp_path: Path) -> None:
     assert m["leader_tracking_rmse_m"] < 0.5
     assert m["convergence_time_worst_s"] < 30.0
     assert all(p.is_file() for p in r.files)
+
+
+def test_a_large_fleet_gets_legible_figures(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Twelve members: no legend names every member (36 did cover the plots), colours
+    come from a colour bar, and the 66 pair distances are one legend entry."""
+    from fleet.report import plots
+
+    write_run(tmp_path / "run", obstacles=False, errors=(_zero,) * 12)
+    legends: dict[str, list[str]] = {}
+    bars: dict[str, int] = {}
+    save = plots._save
+
+    def spy(fig: Any, path: Path) -> None:
+        texts = [
+            t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()
+        ]
+        legends[path.name] = texts
+        bars[path.name] = sum(ax.get_label() == "<colorbar>" for ax in fig.axes)
+        save(fig, path)
+
+    monkeypatch.setattr(plots, "_save", spy)
+    result = build_report(tmp_path / "run")
+    assert result.metrics["passed"], result.metrics["failures"]
+    for name in ("fig05_paths_2d.png", "fig06_paths_3d.png", "fig07_separation_x.png",
+                 "fig09_velocity_x.png"):  # fmt: skip
+        assert len(legends[name]) <= 6, (name, legends[name])
+        assert bars[name] == 1, name
+    assert "member 0 (leader)" in legends["fig05_paths_2d.png"]
+    assert "each pair (66)" in legends["min_distance.png"]
+    assert len(legends["min_distance.png"]) <= 3
+
+
+def test_a_small_fleet_names_every_member(nominal: Built, monkeypatch: pytest.MonkeyPatch) -> None:
+    from fleet.report import plots
+
+    legends: dict[str, list[str]] = {}
+    save = plots._save
+
+    def spy(fig: Any, path: Path) -> None:
+        legends[path.name] = [t.get_text() for ax in fig.axes if ax.get_legend()
+                              for t in ax.get_legend().get_texts()]  # fmt: skip
+        save(fig, path)
+
+    monkeypatch.setattr(plots, "_save", spy)
+    root, _ = nominal
+    build_report(root, out_dir=root.parent / "small_report")
+    assert {"member 0 (leader)", "member 1", "member 2"} <= set(legends["fig05_paths_2d.png"])
+    assert "members 1-2" in legends["min_distance.png"]
