@@ -139,7 +139,8 @@ class RunSummary:
         """Simulated s per wall s since every vehicle had its first set-point: the
         real-time factor without the companions' start-up (``real_time_factor`` if no
         vehicle ever had one). Lockstep: since the world started. Real time: 1.00 when
-        the world kept up with the wall clock in flight (it cannot run ahead)."""
+        the world kept up with the wall clock in flight (a little more if it was under
+        a second behind then and caught up; it does not run ahead)."""
         wall_s = self.wall_time_s - self.start_wait_s
         return (self.sim_time_s - self.start_sim_s) / wall_s if wall_s > 0 else float("nan")
 
