@@ -9,8 +9,17 @@ short ones (more even arrival times). ``cost="plain"`` minimises the plain total
 
 Deterministic tie-breaking: costs are quantised to 1e-9 of the largest entry, then, among
 assignments of equal quantised cost, the one where the most members keep the slot with
-their own index (member i -> slot i) wins; remaining ties are resolved by scipy's
-deterministic ``linear_sum_assignment``. The result is a function of the inputs only.
+their own index (member i -> slot i) wins; remaining ties go to the lowest column index
+as :func:`min_cost_assignment` meets them. The result is a function of the inputs only.
+
+The solver is our own (:func:`min_cost_assignment`, shortest augmenting paths with
+potentials, O(n^3), numpy-vectorised over columns: about 10 ms for 64 members), not
+scipy's ``linear_sum_assignment``. Importing ``scipy.optimize`` takes 0.45 s and ~20 MB;
+done lazily at the first shape change, every member of a large troop paid it at the same
+moment on a shared machine, and a lockstep world dropped them all for silence (16
+vehicles: every follower lost offboard and aborted). Imported at start-up it would cost
+every companion that memory for a rare event. tests/formation/test_assignment.py checks
+the solver against scipy on random and tied matrices.
 """
 
 from __future__ import annotations
@@ -88,12 +97,7 @@ def assign_slots(
         work[:, 0] = big
         work[leader_member, :] = big
         work[leader_member, 0] = 0.0
-    from scipy.optimize import linear_sum_assignment  # only at a shape change: ~20 MB
-
-    rows, cols = linear_sum_assignment(work)
-    slot_of_member = [0] * n
-    for r, k in zip(rows.tolist(), cols.tolist(), strict=True):
-        slot_of_member[r] = k
+    slot_of_member = min_cost_assignment(work)
     member_of_slot = [0] * n
     for i, k in enumerate(slot_of_member):
         member_of_slot[k] = i
@@ -106,3 +110,51 @@ def assign_slots(
         total_distance_m=float(np.sum(dist[idx, sel])),
         cost="squared" if cost == "squared" else "plain",
     )
+
+
+def min_cost_assignment(cost: NDArray[np.float64]) -> list[int]:
+    """The column of each row (n,) of a minimum-sum assignment of the square ``cost``
+    (n, n) matrix (finite entries): Kuhn-Munkres with row and column potentials, one
+    shortest augmenting path per row (Dijkstra over the columns, vectorised). Exact for
+    integer-valued costs below 2**53 (``assign_slots``' quantised costs). Ties: the lowest
+    column index reached first. Deterministic.
+    """
+    a = np.asarray(cost, dtype=float)
+    n = a.shape[0]
+    if a.shape != (n, n):
+        raise ValueError(f"cost must be square, got {a.shape}")
+    u = np.zeros(n + 1)  # row potentials (1-based; 0 = the virtual row)
+    v = np.zeros(n + 1)  # column potentials (column 0 = the virtual column)
+    row_of_col = np.zeros(n + 1, dtype=np.int64)  # 0 = free
+    way = np.zeros(n + 1, dtype=np.int64)
+    for i in range(1, n + 1):
+        row_of_col[0] = i
+        j0 = 0
+        minv = np.full(n + 1, np.inf)
+        used = np.zeros(n + 1, dtype=bool)
+        while True:
+            used[j0] = True
+            i0 = row_of_col[j0]
+            free = ~used
+            free[0] = False
+            reduced = a[i0 - 1] - u[i0] - v[1:]
+            better = free[1:] & (reduced < minv[1:])
+            minv[1:][better] = reduced[better]
+            way[1:][better] = j0
+            masked = np.where(free, minv, np.inf)
+            j1 = int(np.argmin(masked))
+            delta = masked[j1]
+            u[row_of_col[used]] += delta
+            v[used] -= delta
+            minv[free] -= delta
+            j0 = j1
+            if row_of_col[j0] == 0:
+                break
+        while j0:  # augment along the path
+            j1 = int(way[j0])
+            row_of_col[j0] = row_of_col[j1]
+            j0 = j1
+    col_of_row = [0] * n
+    for j in range(1, n + 1):
+        col_of_row[int(row_of_col[j]) - 1] = j - 1
+    return col_of_row

@@ -104,3 +104,50 @@ def test_ties_prefer_own_index_and_are_deterministic() -> None:
 def test_bad_inputs(p: np.ndarray, q: np.ndarray, kw: dict[str, object], match: str) -> None:
     with pytest.raises(ValueError, match=match):
         assign_slots(p, q, **kw)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("kind", ["uniform", "ties", "quantised"])
+def test_solver_matches_scipy_on_random_matrices(kind: str) -> None:
+    """min_cost_assignment reaches scipy's optimum on random matrices, tied ones too
+    (small integers), and on assign_slots' quantised lexicographic costs (exact)."""
+    from scipy.optimize import linear_sum_assignment
+
+    from companion.formation.assignment import min_cost_assignment
+
+    rng = np.random.default_rng({"uniform": 1, "ties": 2, "quantised": 3}[kind])
+    for _ in range(300):
+        n = int(rng.integers(1, 25))
+        if kind == "uniform":
+            a = rng.random((n, n)) * 100.0
+        elif kind == "ties":
+            a = rng.integers(0, 4, (n, n)).astype(float)
+        else:
+            a = np.round(rng.random((n, n)) * 1e9) * (n + 1) + (1.0 - np.eye(n))
+        cols = min_cost_assignment(a)
+        assert sorted(cols) == list(range(n))
+        r, c = linear_sum_assignment(a)
+        mine, ref = float(a[np.arange(n), cols].sum()), float(a[r, c].sum())
+        if kind == "uniform":
+            assert mine == pytest.approx(ref, rel=1e-12)
+            assert cols == c.tolist()  # a unique optimum (continuous costs): the same one
+        else:
+            assert mine == ref  # integer-valued: exact
+
+
+def test_a_shape_change_does_not_import_scipy() -> None:
+    """Assigning slots in flight must not load scipy.optimize (0.45 s, ~20 MB): with many
+    members importing it at once, a lockstep world dropped them all for silence."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from companion.formation.assignment import assign_slots\n"
+        "p = np.random.default_rng(0).random((64, 3)) * 100\n"
+        "a = assign_slots(p, p[::-1].copy())\n"
+        "assert sorted(a.slot_of_member) == list(range(64))\n"
+        "print('scipy' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60, check=True)  # fmt: skip
+    assert out.stdout.strip() == "False", out.stdout + out.stderr
