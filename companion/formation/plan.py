@@ -98,6 +98,41 @@ def _extent_problem(off: NDArray[np.float64], extent_m: float, has_obstacles: bo
     return None
 
 
+def _check_event_overlap(f: TroopSpec, source: str | Path) -> None:
+    """ConfigError when a planned shape change starts while the one before it still runs:
+    a member skips it (companion/formation/member.py ``_run_events``), so the troop would
+    never fly it. The changes are replayed as the members begin them (the planned leader,
+    member 0, keeps slot 0; each change's duration from its longest slot move)."""
+    from companion.formation.assignment import assign_slots
+    from companion.formation.member import transition_duration_s
+
+    def offsets(shape: str, spacing_m: float) -> NDArray[np.float64]:
+        custom = f.custom_offsets_m if shape == "custom" else None
+        return slot_offsets_m(shape, f.vehicles, spacing_m, custom)
+
+    cur = offsets(f.shape, f.spacing_m)
+    spacing, shape = f.spacing_m, f.shape
+    ends_s = -math.inf
+    for k, e in enumerate(f.events):
+        if e.t_s < ends_s - 1e-9:
+            ready_s = math.ceil(ends_s * 10.0 - 1e-6) / 10.0
+            raise ConfigError(
+                source, f"formation.events[{k}].t_s", e.t_s,
+                f"starts while the shape change before it (to {shape}, {spacing:g} m) still "
+                f"runs, until mission time {ready_s:g} s with {f.vehicles} vehicles: the "
+                f"members would skip it. Move it to t_s >= {ready_s:g}, or raise [formation] "
+                f"approach_speed_m_s ({f.approach_speed_m_s:g} m/s)",
+            )  # fmt: skip
+        spacing = e.spacing_m or spacing
+        shape = e.shape
+        slots = offsets(shape, spacing)
+        a = assign_slots(cur, slots, leader_member=0)
+        new = slots[np.array(a.slot_of_member)]
+        travel = float(np.max(np.linalg.norm(new - cur, axis=1)))
+        ends_s = e.t_s + transition_duration_s(travel, f.transition_s, f.approach_speed_m_s)
+        cur = new
+
+
 def troop_plan(m: MissionFile, source: str | Path = "<mission>") -> TroopPlan:
     """Plan the troop mission ``m`` (see the module docstring); ConfigError naming
     ``source`` and the key when it cannot be flown."""
@@ -122,6 +157,7 @@ def troop_plan(m: MissionFile, source: str | Path = "<mission>") -> TroopPlan:
             raise ConfigError(source, key, shape, f"at spacing {sp:g} m {problem}: raise "
                               "spacing_m or lower min_separation_m")  # fmt: skip
         extent = max(extent, formation_extent_m(off))
+    _check_event_overlap(f, source)
     base, duration = build_reference(m, m.troop_anchor_ned_m)
     obstacles = []
     for o in m.obstacle:

@@ -161,7 +161,10 @@ def test_events_out_of_order_or_too_close_are_rejected(
 
 
 def test_events_exactly_transition_s_apart_plan(tmp_path: Path) -> None:
-    path = _write(tmp_path, _with_events(FREE, _events((20.0, "line", 15.0), (28.0, "v", 15.0))))
+    """Short slot moves (a 1 m spacing change) take transition_s: 8 s apart is enough.
+    (Paper -> line at 15 m takes longer, 10.5 s: see the next test.)"""
+    events = _events((20.0, "paper", 11.0), (28.0, "paper", 10.0))
+    path = _write(tmp_path, _with_events(FREE, events))
     m = load_mission(path)
     assert [e.t_s for e in m.formation.events] == [20.0, 28.0]  # type: ignore[union-attr]
 
@@ -221,3 +224,20 @@ def test_shape_problem_refuses_wider_shapes_only_with_obstacles() -> None:
         assert why is not None and "unknown shape" in why
         why = plan.shape_problem("custom", 15.0)  # the paper missions give no offsets
         assert why is not None and "custom_offsets_m" in why
+
+
+def test_event_during_the_change_before_it_is_rejected(tmp_path: Path) -> None:
+    """transition_s apart is not enough when the slots move far: a change lasts until its
+    longest slot move is flown at approach_speed_m_s, and a member skips an event that
+    comes before (16 vehicles: diamond -> line took 60 s; the event 43 s later was lost)."""
+    text = _with_events(FREE, _events((20.0, "line", 15.0), (28.0, "v", 15.0)))
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as info:
+        load_mission(path)  # it plans the troop
+    err = info.value
+    assert err.key == "formation.events[1].t_s" and err.value == 28.0
+    assert "would skip it" in str(err) and "Move it to t_s >= 30.5" in str(err), str(err)
+    later = _write(tmp_path, _with_events(FREE, _events((20.0, "line", 15.0), (30.5, "v", 15.0))),
+                   "later.toml")  # fmt: skip
+    plan = troop_plan(load_mission(later), source=later)
+    assert [e.t_s for e in plan.spec.events] == [20.0, 30.5]
