@@ -221,7 +221,10 @@ def prepare_run(
     """
     mission_path = Path(mission_path)
     base = load_mission(mission_path)
-    n = vehicles or (base.formation.vehicles if base.formation is not None else 1)
+    if vehicles is None:  # not given (0 is given, and refused below)
+        n = base.formation.vehicles if base.formation is not None else 1
+    else:
+        n = vehicles
     if not 1 <= n <= MAX_TROOP_VEHICLES:
         raise ConfigError("<arguments>", "--vehicles", n, f"must be in 1..{MAX_TROOP_VEHICLES}")
     if base.formation is None and n != 1:

@@ -26,6 +26,7 @@ LOCKSTEP = ClockChoice("lockstep")
         (["--timeout", "0"], "'--timeout' = 0.0"),
         (["--timeout", "-5"], "'--timeout' = -5.0"),
         (["--vehicles", "65"], "must be in 1..64"),
+        (["--vehicles", "0"], "'--vehicles' = 0: must be in 1..64"),  # it flew the mission's 3
         (["--vehicles", "1000"], "must be in 1..64"),
         (["--airframe", "nosuch.toml"], "'--airframe' = 'nosuch.toml': no such file"),
         (["--gains", "/nope.toml"], "'--gains' = '/nope.toml': no such file"),
