@@ -268,7 +268,7 @@ def run_metrics(run: RunFolder, flight: Flight, band_m: float, deadline_s: float
         "faults": _faults(info),
         "position_source": flight.safety.source,
         "mission_path_duration_s": _f(run.plan.path.duration_s, 3) if run.plan else None,
-        "mission_flown_s": _f(_led_span_s(flight), 3),
+        "mission_flown_s": _f(_led_span_s(run, flight), 3),
     }
     out.update(_mission_shortfall(out["mission_path_duration_s"], out["mission_flown_s"], flight))
     out.update(_integrity(run, flight))
@@ -340,8 +340,20 @@ def _integrity(run: RunFolder, flight: Flight) -> dict[str, Any]:
     }
 
 
-def _led_span_s(flight: Flight) -> float | None:
-    """Mission time [s] from the first to the last tick some member led."""
+def _led_span_s(run: RunFolder, flight: Flight) -> float | None:
+    """Mission time [s] from the first to the last tick some member led: from the leaders'
+    own troop.csv mission time, which runs on their loop clock (with the real-time clock,
+    the wall: a SITL that fell behind and gave up time shortened the autopilot-time grid
+    while the leader flew the whole path); else from the grid."""
+    led: list[float] = []
+    for m in run.members:
+        if m.troop is not None and m.troop.rows:
+            mt, mode = m.troop.num("mission_t_s"), m.troop.text("mode")
+            ok = (mode == "lead") & np.isfinite(mt) & (mt >= 0.0)
+            if np.any(ok):
+                led += [float(np.min(mt[ok])), float(np.max(mt[ok]))]
+    if led:
+        return max(led) - min(led)
     t = flight.mission_t_s[flight.leader >= 0]
     return float(t[-1] - t[0]) if len(t) else None
 

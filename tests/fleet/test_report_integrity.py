@@ -417,3 +417,41 @@ def test_real_runs_cut_short_fail_and_a_crash_does_not_look_cut(
     m = analyse_run(crash).metrics
     assert m["failures"] == ["exit code, member0: 9; must be == 0 (every member exits with 0)"]
     assert m["mission_not_flown_s"] <= m["mission_not_flown_tolerance_s"]
+
+
+def _compress_autopilot_time(root: Path, start_s: float, factor: float) -> None:
+    """Rewrite the run's autopilot stamps after ``start_s`` [s] to advance ``factor`` as
+    fast (a real-time SITL that fell behind and gave up time), keeping the companions'
+    own loop and mission times (their wall clock)."""
+
+    def squeeze(t: float) -> float:
+        return t if t <= start_s else start_s + (t - start_s) * factor
+
+    def rewrite(path: Path, column: str, scale: float) -> None:
+        with path.open(newline="") as fh:
+            rows = list(csv.reader(fh))
+        k = rows[0].index(column)
+        for r in rows[1:]:
+            r[k] = f"{squeeze(float(r[k]) / scale) * scale:.6f}"
+        with path.open("w", newline="") as fh:
+            csv.writer(fh).writerows(rows)
+
+    for d in sorted(root.glob("member*")):
+        rewrite(d / "loop.csv", "time_boot_ms", 1000.0)
+        rewrite(d / "troop.csv", "stamp_ms", 1000.0)
+    for f in sorted((root / "sitl").glob("vehicle*.csv")):
+        rewrite(f, "t_s", 1.0)
+
+
+def test_real_time_sitl_that_gave_up_time_is_no_path_not_flown(tmp_path: Path) -> None:
+    """With the real-time clock a SITL that fell more than 1 s behind gives the lag up:
+    the autopilot time of the run is shorter than the leader's own mission time, which
+    runs on the wall. The path flown is the leader's troop.csv mission time (36 vehicles:
+    "troop path not flown ... 42.32 s flown of a 45.00 s path" for a complete flight)."""
+    root = tmp_path / "run"
+    write_run(root)
+    _compress_autopilot_time(root, start_s=10.0, factor=0.93)
+    a = analyse_run(root)
+    m = a.metrics
+    assert m["mission_not_flown_s"] <= m["mission_not_flown_tolerance_s"], m["mission_flown_s"]
+    assert not any("troop path not flown" in f for f in m["failures"]), m["failures"]
