@@ -122,16 +122,25 @@ def lease_port_offset(n: int, first: int = 0) -> tuple[int, PortLease]:
 
 
 START_SCALE = 1.5
-"""Generated start points are the initial slots scaled by this about the troop start."""
+"""Generated start points are the initial slots scaled by this about the troop start..."""
+START_PUSH_MAX_SPACINGS = 2.0
+"""... but no slot is pushed out by more than this many spacings: at 48 vehicles in a
+15 m diamond the farthest member started 83 m from its slot, 41 s at the approach speed,
+and 20 followers failed the 30 s convergence deadline without any flight fault."""
 
 
 def slot_starts(plan: TroopPlan) -> np.ndarray:
-    """Start points (n, 2) [m]: the initial shape's slots scaled by START_SCALE about the
-    troop start, so members start apart from their slots ("different operating points")
-    and converge without crossing each other's way."""
+    """Start points (n, 2) [m]: the initial shape's slots pushed out from the troop start,
+    each by half its distance (``START_SCALE``) but at most ``START_PUSH_MAX_SPACINGS``
+    spacings, so members start apart from their slots ("different operating points") and
+    converge without crossing each other's way (the push grows with the distance: the
+    map only moves points apart)."""
     f = plan.spec
-    off = plan.offsets(f.shape, f.spacing_m)[:, :2] * START_SCALE
-    return off + np.array([float(f.start_ne_m[0]), float(f.start_ne_m[1])])
+    off = plan.offsets(f.shape, f.spacing_m)[:, :2]
+    r = np.linalg.norm(off, axis=1)
+    push = np.minimum(r * (START_SCALE - 1.0), START_PUSH_MAX_SPACINGS * f.spacing_m)
+    unit = np.divide(off, r[:, None], out=np.zeros_like(off), where=r[:, None] > 0.0)
+    return off + unit * push[:, None] + np.array([float(f.start_ne_m[0]), float(f.start_ne_m[1])])
 
 
 def _mission_with_vehicles(text: str, n: int) -> str:

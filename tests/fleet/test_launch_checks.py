@@ -5,11 +5,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from companion.formation.plan import TroopPlan, troop_plan
+from companion.mission import load_mission
 from fleet.cli import failed_member_lines, last_error_line
 from fleet.cli import main as fleet_main
-from fleet.setup import ClockChoice, claim_run_folder, prepare_run
+from fleet.setup import (
+    ClockChoice,
+    _mission_with_vehicles,
+    claim_run_folder,
+    prepare_run,
+    slot_starts,
+)
 from uavcore.schema import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -137,3 +146,31 @@ def test_a_failed_member_is_quoted_from_its_output(tmp_path: Path) -> None:
     ]
     assert failed_member_lines(plan, [0, 9, -9], interrupted=True) == []
     assert last_error_line(tmp_path / "none.out") == ""
+
+
+def _diamond_plan(tmp_path: Path, n: int) -> TroopPlan:
+    text = FREE.read_text().replace('shape = "paper"', 'shape = "diamond"')
+    text = text.replace("spacing_m = 10.0", "spacing_m = 15.0")
+    path = tmp_path / f"diamond{n}.toml"
+    path.write_text(_mission_with_vehicles(text, n))
+    return troop_plan(load_mission(path), source=path)
+
+
+@pytest.mark.parametrize("n", [3, 5, 12, 48, 64])
+def test_generated_starts_are_apart_from_the_slots_but_not_far(tmp_path: Path, n: int) -> None:
+    """Each start is its slot pushed out from the troop start by half its distance, at
+    most two spacings (48 vehicles: the farthest started 83 m out and could not converge
+    by the deadline); no two starts are closer than their slots."""
+    plan = _diamond_plan(tmp_path, n)
+    start_ne = np.array(plan.spec.start_ne_m, dtype=float)
+    slots = plan.offsets(plan.spec.shape, plan.spec.spacing_m)[:, :2]
+    starts = slot_starts(plan) - start_ne
+    push = np.linalg.norm(starts - slots, axis=1)
+    r = np.linalg.norm(slots, axis=1)
+    assert np.allclose(push, np.minimum(0.5 * r, 30.0))
+    assert push.max() <= 30.0 + 1e-9
+    if r.max() <= 60.0:  # small troops: the slots scaled by 1.5, as before
+        assert np.allclose(starts, 1.5 * slots)
+    i, j = np.triu_indices(n, 1)
+    assert np.all(np.linalg.norm(starts[i] - starts[j], axis=1)
+                  >= np.linalg.norm(slots[i] - slots[j], axis=1) - 1e-9)  # fmt: skip
