@@ -83,9 +83,31 @@ def _report(run_dir: Path) -> int:
     if res.passed:
         print("report: every criterion passed")
         return 0
-    for f in res.failures:
+    for f in res.failures[:SHOWN_REPORT_FAILURES]:
         print(f"report: FAILED {f}")
+    if len(res.failures) > SHOWN_REPORT_FAILURES:
+        more = len(res.failures) - SHOWN_REPORT_FAILURES
+        print(f"report: ... and {more} more failure(s): {out / 'report.md'}")
     return EXIT_FAILED
+
+
+SHOWN_REPORT_FAILURES = 12
+"""Report failures printed (a 48-vehicle run that fails printed 40); report.md has all."""
+SHOWN_EXIT_CODES = 10
+"""Up to this many members the exit codes are printed as a list; beyond, summarised."""
+
+
+def exit_codes_text(codes: list[int | None]) -> str:
+    """The end line's exit codes: the list, or for a large fleet "all 0 (48 members)" /
+    "0 except member3: 5, member9: None (48 members)"."""
+    if len(codes) <= SHOWN_EXIT_CODES:
+        return str(codes)
+    odd = [f"member{i}: {c}" for i, c in enumerate(codes) if c != 0]
+    if not odd:
+        return f"all 0 ({len(codes)} members)"
+    shown = ", ".join(odd[:SHOWN_EXIT_CODES])
+    rest = f" and {len(odd) - SHOWN_EXIT_CODES} more" if len(odd) > SHOWN_EXIT_CODES else ""
+    return f"0 except {shown}{rest} ({len(codes)} members)"
 
 
 def _crash_arg(text: str) -> tuple[int, float]:
@@ -146,7 +168,7 @@ def _run(args: argparse.Namespace) -> int:
     sim = f"{o.sim_s:.1f} s simulated in " if o.sim_s else ""
     rtf = f" (x{o.sim_s / o.wall_s:.1f})" if o.sim_s and o.wall_s > 0 else ""
     print(f"fleet: {o.reason}; {sim}{o.wall_s:.1f} s wall{rtf}; exit codes "
-          f"{o.member_codes}", flush=True)  # fmt: skip
+          f"{exit_codes_text(o.member_codes)}", flush=True)  # fmt: skip
     for line in failed_member_lines(plan, o.member_codes, o.interrupted):
         print(f"fleet: {line}", flush=True)
     code = 0

@@ -174,3 +174,31 @@ def test_generated_starts_are_apart_from_the_slots_but_not_far(tmp_path: Path, n
     i, j = np.triu_indices(n, 1)
     assert np.all(np.linalg.norm(starts[i] - starts[j], axis=1)
                   >= np.linalg.norm(slots[i] - slots[j], axis=1) - 1e-9)  # fmt: skip
+
+
+def test_exit_codes_of_a_large_fleet_are_summarised() -> None:
+    from fleet.cli import exit_codes_text
+
+    assert exit_codes_text([0, 0, 5]) == "[0, 0, 5]"
+    assert exit_codes_text([0] * 48) == "all 0 (48 members)"
+    codes: list[int | None] = [0] * 48
+    codes[3], codes[9] = 5, None
+    assert exit_codes_text(codes) == "0 except member3: 5, member9: None (48 members)"
+    many = exit_codes_text([5] * 20)
+    assert many.startswith("0 except member0: 5,") and many.endswith("and 10 more (20 members)")
+
+
+def test_many_report_failures_are_cut_to_a_count(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from types import SimpleNamespace
+
+    import fleet.report as report
+    from fleet import cli
+
+    result = SimpleNamespace(passed=False, files=[], failures=[f"criterion {k}" for k in range(40)])
+    monkeypatch.setattr(report, "build_report", lambda run_dir: result)
+    assert cli._report(tmp_path) == cli.EXIT_FAILED
+    out = capsys.readouterr().out.splitlines()
+    assert sum(ln.startswith("report: FAILED") for ln in out) == cli.SHOWN_REPORT_FAILURES
+    assert out[-1] == f"report: ... and 28 more failure(s): {tmp_path / 'report' / 'report.md'}"
