@@ -91,7 +91,10 @@ def slot_offsets_m(
     if shape == "paper":
         n = 3 if n is None else n
         if n != 3:
-            raise ValueError(f"shape 'paper' is the paper's 3-vehicle troop, got n = {n}")
+            raise ValueError(
+                f"shape 'paper' is the paper's 3-vehicle troop, got n = {n}; shape 'v' is the "
+                "same wedge for any n"
+            )
         shape = "v"
     if n is None:
         raise ValueError(f"shape {shape!r} needs n")

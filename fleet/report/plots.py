@@ -41,6 +41,9 @@ from fleet.report.metrics import clearance_series_m, pair_distances_m
 DPI = 150
 REF_DT_S = 0.1
 """Sampling of the planned troop path for the plots [s]."""
+MIN_SPAN_M = 2.0
+"""Figs 2-4 show at least this much of their axis [m] (a hover's constant X drew 1e-10 m
+of rounding noise as a full-height square wave)."""
 MANY_MEMBERS = 10
 """Above this many members no member is named in a legend (module docstring)."""
 MANY_PAIRS = 15
@@ -211,6 +214,10 @@ def _leader_axes(run: RunFolder, flight: Flight, ref: _Ref | None, out: Path) ->
         ax.plot(tm[mission], sign * y[mission], color=_colour(0), lw=2.2, label="leader (flown)")
         for k, t in enumerate(handovers):
             ax.axvline(t, color="r", ls=":", label="leader change" if k == 0 else None)
+        lo, hi = ax.get_ylim()
+        if hi - lo < MIN_SPAN_M:  # a hover: rounding noise must not fill the axis
+            mid = 0.5 * (lo + hi)
+            ax.set_ylim(mid - 0.5 * MIN_SPAN_M, mid + 0.5 * MIN_SPAN_M)
         name = f"fig{fig_no:02d}_leader_{'xyz'[axis]}.png"
         note = " Z is the altitude, -down in the NED mission frame." if axis == 2 else ""
         files.append(

@@ -547,3 +547,25 @@ def test_a_small_fleet_names_every_member(nominal: Built, monkeypatch: pytest.Mo
     build_report(root, out_dir=root.parent / "small_report")
     assert {"member 0 (leader)", "member 1", "member 2"} <= set(legends["fig05_paths_2d.png"])
     assert "members 1-2" in legends["min_distance.png"]
+
+
+def test_a_constant_leader_axis_is_not_drawn_as_noise(
+    nominal: Built, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The leader flies due north: its Y is constant, and Fig 3 shows at least 2 m of
+    axis (a hover drew 1e-10 m of rounding noise as a full-height square wave)."""
+    from fleet.report import plots
+
+    spans: dict[str, float] = {}
+    save = plots._save
+
+    def spy(fig: Any, path: Path) -> None:
+        lo, hi = fig.axes[0].get_ylim()
+        spans[path.name] = hi - lo
+        save(fig, path)
+
+    monkeypatch.setattr(plots, "_save", spy)
+    root, _ = nominal
+    build_report(root, out_dir=root.parent / "span_report")
+    assert spans["fig03_leader_y.png"] >= plots.MIN_SPAN_M - 1e-9
+    assert spans["fig02_leader_x.png"] > 100.0  # the 150 m leg keeps its own scale
