@@ -172,7 +172,7 @@ def troop_plan(m: MissionFile, source: str | Path = "<mission>") -> TroopPlan:
             circles = validate_mission(start, goal, obstacles, a.safety_distance_m,
                                        extent + a.margin_m)  # fmt: skip
         except ValueError as exc:
-            raise ConfigError(source, "obstacle", None, _named(str(exc), m)) from None
+            raise ConfigError(source, "obstacle", None, _named(str(exc), m, extent)) from None
     yaw = math.radians(m.reference.yaw_deg)
     path = build_troop_path(base, duration, circles, yaw, smooth_s=a.smooth_s)
     return TroopPlan(
@@ -188,7 +188,10 @@ def troop_plan(m: MissionFile, source: str | Path = "<mission>") -> TroopPlan:
     )
 
 
-def _named(msg: str, m: MissionFile) -> str:
+def _named(msg: str, m: MissionFile, extent_m: float) -> str:
+    """validate_mission's message with the obstacles' names, where the start is, and
+    what makes a detour radius R (the troop's own width is part of it)."""
+
     def label(k: int) -> str:
         name = m.obstacle[k].name if k < len(m.obstacle) else ""
         return f"{k} ('{name}')" if name else str(k)
@@ -196,4 +199,13 @@ def _named(msg: str, m: MissionFile) -> str:
     msg = re.sub(r"\bobstacles (\d+) and (\d+)\b",
                  lambda g: f"obstacles {label(int(g[1]))} and {label(int(g[2]))}", msg)  # fmt: skip
     msg = re.sub(r"\bobstacle (\d+)\b", lambda g: f"obstacle {label(int(g[1]))}", msg)
-    return msg + " (the troop path starts at [formation] start_ne_m, take-off height)"
+    if "mission start" in msg:
+        msg += " (the troop path starts at [formation] start_ne_m, take-off height)"
+    a = m.avoidance
+    return msg + (
+        f". R = the obstacle's half-diagonal + [avoidance] safety_distance_m "
+        f"({a.safety_distance_m:g} m) + the troop's extent ({extent_m:.1f} m for "
+        f"{m.formation.vehicles if m.formation else 1} vehicles in its widest shape) + "
+        f"[avoidance] margin_m ({a.margin_m:g} m): a narrower shape or fewer vehicles "
+        "shrink it"
+    )

@@ -241,3 +241,15 @@ def test_event_during_the_change_before_it_is_rejected(tmp_path: Path) -> None:
                    "later.toml")  # fmt: skip
     plan = troop_plan(load_mission(later), source=later)
     assert [e.t_s for e in plan.spec.events] == [20.0, 30.5]
+
+
+def test_overlap_message_says_what_makes_the_detour_radius(tmp_path: Path) -> None:
+    """The troop's own width is part of R: a user scaling the obstacle mission up is told
+    so, and not told where the path starts (that is about a start inside a circle)."""
+    text = OBSTACLES.replace('shape = "paper"', 'shape = "v"').replace(
+        "vehicles = 3", "vehicles = 5"
+    )
+    _, err = _rejected(tmp_path, text)
+    msg = str(err)
+    assert "overlap" in msg and "the troop's extent" in msg and "5 vehicles" in msg, msg
+    assert "start_ne_m" not in msg
