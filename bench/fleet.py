@@ -176,17 +176,23 @@ def flight_cpu(run_dir: Path) -> tuple[float, float] | None:
     except OSError:
         return None
     found = _SITL_CPU.findall(text)
-    per_member = []
+    per_member = member_loop_cpu(run_dir, "cpu_ms_per_loop_s")
+    if not found or not per_member:
+        return None
+    return float(found[-1]), statistics.median(per_member)
+
+
+def member_loop_cpu(run_dir: Path, key: str) -> list[float]:
+    """Field ``key`` of each member's summary.json ``loop_cpu``, where it is recorded."""
+    out = []
     for summary in sorted(run_dir.glob("member*/summary.json")):
         try:
             cpu = json.loads(summary.read_text()).get("loop_cpu") or {}
         except (OSError, ValueError):
             continue
-        if cpu.get("cpu_ms_per_loop_s") is not None:
-            per_member.append(float(cpu["cpu_ms_per_loop_s"]))
-    if not found or not per_member:
-        return None
-    return float(found[-1]), statistics.median(per_member)
+        if cpu.get(key) is not None:
+            out.append(float(cpu[key]))
+    return out
 
 
 def one_run(
@@ -307,15 +313,7 @@ real time only if every companion ran at least this share of its 50 Hz ticks in 
 
 def ticks_kept(run_dir: Path) -> list[float]:
     """Each member's ``loop_cpu.ticks_kept`` (summary.json), where it is recorded."""
-    out = []
-    for summary in sorted(run_dir.glob("member*/summary.json")):
-        try:
-            cpu = json.loads(summary.read_text()).get("loop_cpu") or {}
-        except (OSError, ValueError):
-            continue
-        if cpu.get("ticks_kept") is not None:
-            out.append(float(cpu["ticks_kept"]))
-    return out
+    return member_loop_cpu(run_dir, "ticks_kept")
 
 
 def part_b(tmpd: Path, sizes: list[int], far_peer_m: float) -> list[int]:
