@@ -13,7 +13,7 @@ their own index (member i -> slot i) wins; remaining ties go to the lowest colum
 as :func:`min_cost_assignment` meets them. The result is a function of the inputs only.
 
 The solver is our own (:func:`min_cost_assignment`, shortest augmenting paths with
-potentials, O(n^3), numpy-vectorised over columns: about 10 ms for 64 members), not
+potentials, O(n^3), numpy-vectorised over columns: about 3 ms for 64 members here), not
 scipy's ``linear_sum_assignment``. Importing ``scipy.optimize`` takes 0.45 s and ~20 MB;
 done lazily at the first shape change, every member of a large troop paid it at the same
 moment on a shared machine, and a lockstep world dropped them all for silence (16
