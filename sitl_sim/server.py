@@ -52,6 +52,13 @@ _ZEROS_4, _ONES_4 = np.zeros(4), np.ones(4)
 """the actuator range's bounds, one per rotor (array-array ufuncs are faster)"""
 
 
+START_CHECK_FRAMES = 25
+"""Real time, speed-up: every this many frames (0.1 s at 250 Hz) the loop looks whether
+every vehicle has had its first set-point (``RunSummary.start_wait_s``), not every frame:
+a vehicle that never gets one (a GCS-only vehicle) would make it an O(N) scan per frame
+for the whole run."""
+
+
 @dataclass(frozen=True)
 class SitlConfig:
     """Everything a SITL run needs (the CLI builds it from arguments).
@@ -503,8 +510,10 @@ class Sitl:
                 started = False
                 while self.cfg.duration_s is None or self.now_s < self.cfg.duration_s - 1e-9:
                     self.frame()
-                    if not started and all(
-                        ep.last_setpoint_time_boot_ms is not None for ep in endpoints
+                    if (
+                        not started
+                        and self.summary.frames % START_CHECK_FRAMES == 0
+                        and all(ep.last_setpoint_time_boot_ms is not None for ep in endpoints)
                     ):  # every vehicle's companion flies it: the flight from here on
                         started = True
                         self.summary.start_wait_s = time.monotonic() - wall0

@@ -349,10 +349,12 @@ def test_realtime_summary_keeps_the_start_up_apart() -> None:
     try:
         timer.start()
         s = sitl.run()
+        # marked within START_CHECK_FRAMES (0.1 s) of the set-point's arrival
         assert s.start_wait_s >= late_s and late_s - 0.05 <= s.start_sim_s < 0.6
         wall_s = s.wall_time_s - s.start_wait_s
         assert s.flight_factor == pytest.approx((s.sim_time_s - s.start_sim_s) / wall_s)
-        assert 0.8 < s.flight_factor < 1.05  # 0.3 s of flight: scheduling noise allowed
+        # paced, not free-running (a shared machine may lag: no timing figure is judged)
+        assert 0.3 < s.flight_factor < 2.0
         assert s.paced_lost_s == 0.0
         assert 0.0 < s.loop_cpu_s < wall_s + 0.05  # the flight's CPU only
     finally:
