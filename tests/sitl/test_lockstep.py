@@ -101,9 +101,11 @@ def test_world_does_not_advance_while_the_client_is_silent(sitl_process) -> None
         client.pump(1.0, answer=False)
         assert v.newest_ms == 2020, f"simulated time at {v.newest_ms} ms after 1 s of silence"
         assert v.link.rx_messages - rx_before < 30  # one tick's telemetry (about 7 messages)
-        # and it goes on when answered
+        # and it goes on when answered; our answer to 2500 ms allows one more tick (the
+        # world may already be there when run() returns), then it waits at 2520 again
         assert client.run(2500, wall_timeout_s=30.0)
-        assert v.newest_ms == 2500
+        client.pump(0.5, answer=False)
+        assert v.newest_ms == 2520, f"simulated time at {v.newest_ms} ms after answering 2500"
     finally:
         client.close()
 
