@@ -9,7 +9,9 @@ Action, ``set_attitude`` of Offboard, ``get_param_float``/``set_param_float`` of
 Design rules of the interface:
 
 - **Single-threaded and poll-driven.** :meth:`AutopilotLink.poll` receives for at most
-  ``timeout_s`` and returns early once ``stop()`` is true (checked after each message).
+  ``timeout_s`` and returns early once ``stop()`` is true (checked between datagrams
+  where the transport keeps them apart, so that a tick sees the whole burst; otherwise
+  after each message).
   Everything else is non-blocking except parameter access. This is what lets the
   runtime follow the SITL's lockstep contract (answer each tick at once) and keep the
   setpoint stream going while commands are pending.

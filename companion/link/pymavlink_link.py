@@ -39,7 +39,15 @@ two ways:
 
 Both ways give the same telemetry, counters and tlog (tests/companion/
 test_receive_fast_path.py). Other transports and signed links use pymavlink's
-``recv_msg``. Either way ``stop()`` is checked before every message.
+``recv_msg``.
+
+``poll``'s ``stop()`` is checked between datagrams on an unsigned UDP link, never inside
+one: a datagram is one burst of the autopilot (the SITL's lockstep tick is one), and a
+tick that started at the first message stamped at its time would miss the rest of that
+frame (PX4 sends ATTITUDE before ATTITUDE_QUATERNION and GLOBAL_POSITION_INT, so the
+tick would fly on a position one period old). pymavlink's ``recv_msg`` reads a datagram
+per message and parses from its buffer, so on the general path ``stop()`` is checked
+before every message.
 
 Sending: SET_ATTITUDE_TARGET, once per control tick, is packed by
 :func:`companion.link.attitude_packet.pack_attitude_target` (the bytes pymavlink would
@@ -289,7 +297,8 @@ class PymavlinkLink:
 
     def poll(self, timeout_s: float, stop: Callable[[], bool] | None = None) -> int:
         """Receive for at most ``timeout_s`` [s], returning early once ``stop()`` is true
-        (checked before each message). Returns the packets taken, rejected ones included."""
+        (checked between datagrams of an unsigned UDP link, otherwise before every
+        message: module docstring). Returns the packets taken, rejected ones included."""
         conn = self._conn
         if conn is None:
             raise ConnectionError("not connected")
@@ -324,12 +333,12 @@ class PymavlinkLink:
         n = 0
         deadline = time.monotonic() + max(timeout_s, 0.0)
         while True:
-            if stop is not None and stop():
-                return n
-            if pending:
+            if pending:  # the rest of the datagram first: stop() between datagrams
                 n += 1
                 self._take_packet(pending.popleft(), time.monotonic())
                 continue
+            if stop is not None and stop():
+                return n
             try:
                 data = conn.recv()  # mavudp.recv: recvfrom, and learns udpin's peer
             except OSError:

@@ -7,7 +7,8 @@ the newest telemetry ``time_boot_ms``.
 
 ``AutopilotTicker`` (``clock = "autopilot"``, speed-up and lockstep runs): simulated time
 is the autopilot's ``time_boot_ms``. A tick is due when telemetry stamped at or after
-the next tick time arrives; the loop is driven by telemetry arrival (blocking reads with
+the next tick time has arrived (with the rest of its datagram: ``AutopilotLink.poll``);
+the loop is driven by telemetry arrival (blocking reads with
 a timeout), never by sleeping. Tick times are multiples of the period: after answering
 a tick stamped ``t`` the next is due at ``(t // period + 1) * period``. This is the
 SITL's lockstep contract (``sitl_sim/clock.py``) when the period equals sitl-sim's
@@ -100,7 +101,7 @@ class AutopilotTicker:
 
     def wait(self, link: AutopilotLink, max_wall_s: float) -> Tick | None:
         def due() -> bool:
-            t = link.time_boot_ms()  # after every message: the cheap read
+            t = link.time_boot_ms()  # between datagrams (or messages): the cheap read
             return t is not None and t >= self.next_ms
 
         link.poll(max_wall_s, due)

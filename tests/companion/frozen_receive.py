@@ -202,12 +202,14 @@ class FrozenLink(pl.PymavlinkLink):
         n = 0
         deadline = pl.time.monotonic() + max(timeout_s, 0.0)
         while True:
-            if stop is not None and stop():
-                return n
+            # stop() between datagrams, as PymavlinkLink.poll checks it since the tick
+            # must see its whole frame (changed here on purpose; the rest is as frozen)
             if pending:
                 n += 1
                 self._take_frame(pending.popleft(), pl.time.monotonic())
                 continue
+            if stop is not None and stop():
+                return n
             try:
                 data = conn.recv()  # mavudp.recv: recvfrom, and learns udpin's peer
             except OSError:

@@ -107,8 +107,10 @@ def _tick_messages(m: mav2.MAVLink, t_ms: int, rng: random.Random) -> list[bytes
     return out
 
 
-def _stream() -> list[bytes]:
-    """Datagrams: several packets each, with every case the parser tells apart."""
+def _stream(per_packet: bool = False) -> list[bytes]:
+    """Datagrams: several packets each, with every case the parser tells apart (or, with
+    ``per_packet``, the same packets one per datagram: ``poll``'s ``stop`` is checked
+    between datagrams, so a trace of it is then one per message)."""
     rng = random.Random(7)
     m = _packer()
     other_vehicle, our_own, signer = _packer(sysid=9), _packer(compid=191), _packer(signed=True)
@@ -151,7 +153,10 @@ def _stream() -> list[bytes]:
             )
         if k == 40:  # a lone ATTITUDE once ATTITUDE_QUATERNION arrives: only its time is read
             packets = [packets[0]]
-        datagrams.append(b"".join(packets))
+        if per_packet:
+            datagrams += packets
+        else:
+            datagrams.append(b"".join(packets))
     return datagrams
 
 
@@ -194,17 +199,49 @@ def _tlog_frames(path: Path) -> list[bytes]:
     return out
 
 
-def test_datagram_path_matches_recv_msg_message_by_message(tmp_path: Path) -> None:
-    datagrams = _stream()
+@pytest.mark.parametrize("per_packet", [False, True], ids=["datagrams", "one_per_packet"])
+def test_datagram_path_matches_recv_msg_message_by_message(
+    tmp_path: Path, per_packet: bool
+) -> None:
+    """One packet per datagram: the same telemetry after every message. Several: the
+    same at the end (the datagram path checks ``stop`` only between datagrams)."""
+    datagrams = _stream(per_packet)
     slow, slow_link = _run(datagrams, fast=False, tlog=tmp_path / "slow.tlog")
     fast, fast_link = _run(datagrams, fast=True, tlog=tmp_path / "fast.tlog")
-    assert len(slow) > 600  # the comparison is per message, not just at the end
-    assert fast == slow
+    if per_packet:
+        assert len(slow) > 600  # the comparison is per message, not just at the end
+        assert fast == slow
+    else:
+        assert len(fast) > 110  # about one state per datagram (120)
+        assert fast[-2:] == slow[-2:]
     assert fast_link.rx_messages == slow_link.rx_messages > 0
     assert _tlog_frames(tmp_path / "fast.tlog") == _tlog_frames(tmp_path / "slow.tlog")
     last = slow[-2][1]
     assert last.statustext_count == 1 and last.landed_state == 2 and last.has_home
     assert slow[-1][0] and slow[-1][2] == {"MPC_XY_VEL_MAX": (12.0, 9)}
+
+
+def test_datagram_path_stops_between_datagrams_only() -> None:
+    """A tick must see its whole frame: ``stop`` is not checked inside a datagram, so a
+    tick due at the first message stamped at its time still gets the rest (PX4 sends
+    ATTITUDE before ATTITUDE_QUATERNION and GLOBAL_POSITION_INT)."""
+    datagrams = _stream()
+    link = PymavlinkLink("udpin:127.0.0.1:0", SYSID, PX4)
+    link._conn, link._datagrams = FakeUdp(datagrams), True
+    seen: list[int] = []
+
+    def due() -> bool:  # AutopilotTicker's test: stop at the first time >= 1000 ms
+        t = link.time_boot_ms()
+        seen.append(link.rx_messages)
+        return t is not None and t >= 1000
+
+    link.poll(0.0, due)
+    snap = link.telemetry()
+    assert (snap.time_boot_ms or 0) >= 1000 and snap.position_time_boot_ms == 1000
+    # GLOBAL_POSITION_INT (and the quaternion) of the 1000 ms frame were taken too,
+    # although its ATTITUDE came first; and the next datagram was not read
+    assert link._pending == deque() and len(link._conn.datagrams) == len(datagrams) - 50
+    assert len(seen) == 51  # once before each datagram read, and the last time
 
 
 def test_bad_packets_are_counted_and_truncated_tails_dropped(tmp_path: Path) -> None:

@@ -8,8 +8,9 @@ truncated tails, socket errors, COMMAND_ACKs, PARAM_VALUEs, ...) go through the 
 link and through :class:`tests.companion.frozen_receive.FrozenLink` (the code at
 7c72507, pymavlink decoding every message the telemetry reads), polled with the same
 random ``stop()`` schedule. Both read one fake clock each (a counter for
-``time.monotonic`` and one for ``time.time``), so before every message the telemetry
-snapshots must be equal field for field, wall times included, and at the end the
+``time.monotonic`` and one for ``time.time``), so at every ``stop()`` check (between
+datagrams) the telemetry snapshots must be equal field for field, wall times included
+(tests/companion/test_link_receive.py compares message by message), and at the end the
 counters, parameters, sent bytes and tlog bytes (stamps included).
 """
 
@@ -318,7 +319,7 @@ def test_fast_path_equals_frozen_path_on_random_hostile_streams(
     new, new_tlog, new_sent = _drive(
         pl.PymavlinkLink, datagrams, seed, tmp_path / "new", monkeypatch
     )
-    assert len(old) > 1000
+    assert len(old) > 600  # compared at every stop() check, not just at the end
     for i, (a, b) in enumerate(zip(old, new, strict=False)):
         assert a == b, f"step {i}"
     assert len(old) == len(new)
