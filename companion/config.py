@@ -120,6 +120,12 @@ class AutopilotSpec:
         metadata=spec(doc="MAVLink 2 signing key file ('' = unsigned; 64 hex chars or a "
                       "passphrase, as sitl-sim --signing-key); pymavlink backend only"),
     )  # fmt: skip
+    unused_streams: Literal["keep", "off"] = field(
+        default="keep",
+        metadata=spec(doc="keep: leave the autopilot's streams as they are; off: turn off "
+                      "the PX4 onboard streams the companion does not read, for a link no "
+                      "other program shares (px4 profile, pymavlink backend)"),
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         try:
@@ -130,6 +136,16 @@ class AutopilotSpec:
             raise ValueError(
                 "backend: 'mavsdk' flies through MAVSDK's Offboard plugin, PX4 only; "
                 f"use backend = 'pymavlink' with profile '{self.profile}'"
+            )
+        if self.unused_streams == "off" and self.profile != "px4":
+            raise ValueError(
+                "unused_streams: 'off' is for profile 'px4' (the ardupilot profile asks for "
+                "the streams it reads and no others); use 'keep'"
+            )
+        if self.unused_streams == "off" and self.backend == "mavsdk":
+            raise ValueError(
+                "unused_streams: 'off' needs backend = 'pymavlink' (MAVSDK's plugins read "
+                "streams of their own); use 'keep'"
             )
 
 

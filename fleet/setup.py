@@ -179,6 +179,7 @@ compid = 191
 [autopilot]
 url = "udpout:127.0.0.1:{API_LOCAL + offset + i}"
 profile = "px4"
+unused_streams = "off"  # the SITL link is this companion's alone
 
 [thrust]
 airframe = "{airframe}"

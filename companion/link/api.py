@@ -111,6 +111,11 @@ class AutopilotLink(Protocol):
         """Ask for message id -> rate [Hz] (ArduPilot; PX4 streams by default)."""
         ...
 
+    def stop_streams(self, msgids: tuple[int, ...]) -> tuple[int, ...]:
+        """Turn the streams ``msgids`` off (SET_MESSAGE_INTERVAL -1, not ACK-tracked);
+        returns the ids asked for (ATTITUDE is kept while it is the attitude source)."""
+        ...
+
     def request_message(self, msgid: int) -> Future[CommandResult]:
         """REQUEST_MESSAGE (512) for one message id (e.g. HOME_POSITION 242)."""
         ...

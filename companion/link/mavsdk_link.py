@@ -421,6 +421,11 @@ class MavsdkLink:
     def request_streams(self, rates_hz: dict[int, float]) -> None:
         """Nothing: PX4 streams on an onboard link by default (the only profile here)."""
 
+    def stop_streams(self, msgids: tuple[int, ...]) -> tuple[int, ...]:
+        """Not with MAVSDK, whose plugins read streams of their own: the config refuses
+        ``unused_streams = "off"`` with this backend (companion/config.py)."""
+        raise NotImplementedError("unused_streams = 'off' needs the pymavlink backend")
+
     # --- commands (futures resolved from MAVSDK's callbacks) ------------------------------
 
     def _async(self, start: Callable[[Callable[..., None]], None]) -> Future[CommandResult]:

@@ -52,6 +52,10 @@ MSG_LOCAL_POSITION_NED = 32
 MSG_GLOBAL_POSITION_INT = 33
 MSG_HOME_POSITION = 242
 MSG_EXTENDED_SYS_STATE = 245
+MSG_GPS_RAW_INT = 24
+MSG_SERVO_OUTPUT_RAW = 36
+MSG_ATTITUDE_TARGET = 83
+MSG_ACTUATOR_OUTPUT_STATUS = 375
 
 PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
                   7: "STABILIZED", 8: "RATTITUDE"}  # fmt: skip
@@ -204,3 +208,17 @@ def climb_rate_from_thrust(thrust: float, speed_up_m_s: float, speed_dn_m_s: flo
     """Inverse of :func:`climb_rate_thrust` (what ArduCopter flies) [m/s, up > 0]."""
     t = min(max(thrust, 0.0), 1.0)
     return (t - 0.5) * 2.0 * (speed_up_m_s if t >= 0.5 else speed_dn_m_s)
+
+
+PX4_UNUSED_STREAMS: tuple[int, ...] = (
+    MSG_ATTITUDE,
+    MSG_LOCAL_POSITION_NED,
+    MSG_GPS_RAW_INT,
+    MSG_ATTITUDE_TARGET,
+    MSG_SERVO_OUTPUT_RAW,
+    MSG_ACTUATOR_OUTPUT_STATUS,
+)
+"""PX4 onboard streams (MAVLINK_MODE_ONBOARD: ATTITUDE 100 Hz, LOCAL_POSITION_NED 30 Hz,
+the others 10 Hz; checklist 5) that the companion does not read: ``autopilot.unused_streams
+= "off"`` turns them off (SET_MESSAGE_INTERVAL -1, checklist 4.6). ATTITUDE is the
+attitude source only while no ATTITUDE_QUATERNION has arrived, so the link keeps it then."""

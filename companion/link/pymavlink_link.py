@@ -80,7 +80,7 @@ from pymavlink import mavutil
 from companion.link.api import AttitudeCommand, AutopilotInfo, CommandResult
 from companion.link.attitude_packet import pack_attitude_target
 from companion.link.commands import CommandTracker
-from companion.link.profiles import ARDUPILOT_DATA_STREAMS_HZ, Profile
+from companion.link.profiles import ARDUPILOT_DATA_STREAMS_HZ, MSG_ATTITUDE, Profile
 from companion.link.telemetry import (
     DECODED_MESSAGES,
     WIRE_FIELDS,
@@ -518,6 +518,19 @@ class PymavlinkLink:
             )
         for stream_id, hz in ARDUPILOT_DATA_STREAMS_HZ.items():
             mav.request_data_stream_send(self.sysid, 1, stream_id, hz, 1)
+
+    def stop_streams(self, msgids: tuple[int, ...]) -> tuple[int, ...]:
+        """SET_MESSAGE_INTERVAL -1 (off) for each of ``msgids``; ATTITUDE (30) only once
+        ATTITUDE_QUATERNION has arrived (before that ATTITUDE is the attitude source).
+        Not ACK-tracked: a lost command leaves a stream on, which costs only link load.
+        Returns the ids asked for."""
+        mav = self._mav()
+        asked = tuple(m for m in msgids if m != MSG_ATTITUDE or self._telemetry.reads_quaternion)
+        for msgid in asked:
+            mav.command_long_send(
+                self.sysid, 1, MAV_CMD_SET_MESSAGE_INTERVAL, 0, msgid, -1, 0, 0, 0, 0, 0
+            )
+        return asked
 
     def request_message(self, msgid: int) -> Future[CommandResult]:
         return self._command(MAV_CMD_REQUEST_MESSAGE, float(msgid))

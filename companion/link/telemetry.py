@@ -181,6 +181,11 @@ class MavlinkTelemetry:
             self._snap = snap
         return snap
 
+    @property
+    def reads_quaternion(self) -> bool:
+        """True once an ATTITUDE_QUATERNION has given the attitude (ATTITUDE is unread)."""
+        return self._have_quaternion
+
     def needs_fields(self, name: str) -> bool:
         """True if :meth:`update` would read fields of a ``name`` message other than
         ``time_boot_ms`` now (ATTITUDE is not read once ATTITUDE_QUATERNION arrives);

@@ -229,7 +229,7 @@ def run_flight(
     seq = FlightSequence(
         link, profile, cfg.mission, frame_of, spec.failsafe, monitor, logs,
         check_only=check, lockstep=spec.control.lockstep, on_control_start=control.reset,
-        troop=troop,
+        troop=troop, unused_streams=spec.autopilot.unused_streams,
     )  # fmt: skip
     code, reason = ExitCode.ERROR, "not started"
     t_end: float | None = None

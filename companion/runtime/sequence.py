@@ -53,6 +53,7 @@ from companion.link.api import AutopilotLink, CommandResult
 from companion.link.profiles import (
     ARDUPILOT_STREAMS_HZ,
     MSG_HOME_POSITION,
+    PX4_UNUSED_STREAMS,
     Profile,
     ThrustSemantics,
     ardupilot_thrust_semantics,
@@ -164,6 +165,7 @@ class FlightSequence:
         lockstep: bool = False,
         on_control_start: Callable[[], None] = lambda: None,
         troop: TroopRuntime | None = None,
+        unused_streams: Literal["keep", "off"] = "keep",
     ) -> None:
         self.link = link
         self.profile = profile
@@ -176,6 +178,9 @@ class FlightSequence:
         self.lockstep = lockstep
         self.on_control_start = on_control_start
         self.troop = troop
+        self.unused_streams = unused_streams
+        self._streams_to_stop: tuple[int, ...] = ()
+        """PX4_UNUSED_STREAMS not yet turned off (ATTITUDE, until ATTITUDE_QUATERNION)"""
         self.thrust = ThrustConfig()
         self.phase: Phase | None = None
         self.in_control = False
@@ -411,11 +416,28 @@ class FlightSequence:
                    f"a climb rate (up {self.thrust.speed_up_m_s:g} m/s, "
                    f"down {self.thrust.speed_dn_m_s:g} m/s)"),
             )  # fmt: skip
+        elif self.unused_streams == "off":
+            self._streams_to_stop = PX4_UNUSED_STREAMS
+            self._stop_unused_streams()
         self.check_report["thrust_semantics"] = self.thrust.semantics
         self._enter(Phase.HEALTH)
 
+    def _stop_unused_streams(self) -> None:
+        """``unused_streams = "off"``: ask the autopilot to stop the streams left in
+        ``_streams_to_stop`` (the link keeps ATTITUDE while it is the attitude source)."""
+        asked = self.link.stop_streams(self._streams_to_stop)
+        if asked:
+            self._streams_to_stop = tuple(m for m in self._streams_to_stop if m not in asked)
+            self.logs.event(
+                self._t,
+                "unused_streams = off: asked the autopilot to stop message ids "
+                + ", ".join(str(m) for m in asked),
+            )
+
     def _health(self, snap: TelemetrySnapshot) -> TickPlan:
         now_ms = snap.time_boot_ms or 0
+        if self._streams_to_stop:
+            self._stop_unused_streams()
         pos_ok = (
             snap.position_time_boot_ms is not None
             and now_ms - snap.position_time_boot_ms <= POSITION_FRESH_S * 1000.0
