@@ -12,9 +12,11 @@ from uavcore.airframe import Airframe, load_airframe
 
 # CI runs the property tests on a fixed set of examples so that a run cannot fail by
 # chance; developers get fresh random examples (and hypothesis' failure database).
+# Neither has a deadline, CI set or not: an example's wall time on a loaded machine
+# (numba's first compile, a shared runner) is no property of the code.
 settings.register_profile("ci", derandomize=True, deadline=None)
-if os.environ.get("CI"):
-    settings.load_profile("ci")
+settings.register_profile("dev", deadline=None)
+settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 ROOT = Path(__file__).resolve().parents[1]
 AIRFRAME_FILES = sorted((ROOT / "configs" / "vehicles").glob("*.toml"))

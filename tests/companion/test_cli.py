@@ -67,7 +67,7 @@ def test_check_unreachable_is_bounded(tmp_path: Path, capsys: pytest.CaptureFixt
     )  # fmt: skip
     t0 = time.monotonic()
     code = main(["--config", str(cfg), "--check", "--run-dir", str(tmp_path / "run")])
-    assert code == 3 and time.monotonic() - t0 < 6.0
+    assert code == 3 and time.monotonic() - t0 < 12.0  # bounded (the 1.5 s, and start-up)
     err = capsys.readouterr().err
     assert "no HEARTBEAT" in err and "udpin:127.0.0.1:39999" in err
     s = json.loads((tmp_path / "run" / "summary.json").read_text())

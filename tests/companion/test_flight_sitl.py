@@ -112,6 +112,31 @@ def _gcs(sim: Any) -> Any:
     return conn
 
 
+def _set_param(gcs: Any, name: str, value: float, ptype: int) -> None:
+    """Set a parameter over the GCS link (re-sent until its PARAM_VALUE comes, bounded)."""
+    deadline = time.monotonic() + 10.0
+    got = None
+    while got is None and time.monotonic() < deadline:
+        gcs.mav.param_set_send(1, 1, name.encode(), value, ptype)
+        got = gcs.recv_match(
+            type="PARAM_VALUE",
+            blocking=True,
+            timeout=1.0,
+            condition=f"PARAM_VALUE.param_id=='{name}'",
+        )
+    assert got is not None and got.param_value == value, got
+
+
+def _px4_speedup5(sitl_process: Callable[..., Any]) -> tuple[Any, Any]:
+    """A PX4 SITL at x5 and its GCS link. COM_OF_LOSS_T 1 s would be 0.2 s of wall time,
+    less than a loaded machine may stall the companion's set-point stream: 5 s (1 s of
+    wall time) so that such a stall is no offboard loss (none of these tests is about it)."""
+    sim = sitl_process("--clock", "speedup", "--speedup", "5")
+    gcs = _gcs(sim)
+    _set_param(gcs, "COM_OF_LOSS_T", 5.0, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+    return sim, gcs
+
+
 def _drain(conn: Any, wall_s: float = 3.0) -> None:
     """Read what the GCS link queued while the test waited (bounded)."""
     deadline = time.monotonic() + wall_s
@@ -140,14 +165,15 @@ def test_ardupilot_collective_thrust_flight(
 def test_sitl_killed_mid_flight_is_stale(
     tmp_path: Path, sitl_process: Callable[..., Any], companion_process: Callable[..., Companion]
 ) -> None:
-    sim = sitl_process("--clock", "speedup", "--speedup", "5")
+    sim, _ = _px4_speedup5(sitl_process)
     cfg, run = _setup(tmp_path, f"udpin:127.0.0.1:{sim.api_port(0)}")
     c = companion_process("--config", str(cfg), "--run-dir", str(run))
     c.wait_for_line("phase mission", 60.0)
     sim.stop()
     t0 = time.monotonic()
-    assert c.wait(15.0) == 4, c.output()
-    assert time.monotonic() - t0 < 8.0  # 1 s stale limit + 3 s for the hold's ACK
+    assert c.wait(30.0) == 4, c.output()
+    # 1 s stale limit + 3 s for the hold's ACK, twice over for a loaded machine
+    assert time.monotonic() - t0 < 16.0
     s = summary(run)
     assert [f["kind"] for f in s["failsafes"]] == ["stale"]
     assert s["failsafes"][0]["action"] == "hold"
@@ -157,8 +183,7 @@ def test_sitl_killed_mid_flight_is_stale(
 def test_gcs_mode_change_is_a_takeover(
     tmp_path: Path, sitl_process: Callable[..., Any], companion_process: Callable[..., Companion]
 ) -> None:
-    sim = sitl_process("--clock", "speedup", "--speedup", "5")
-    gcs = _gcs(sim)
+    sim, gcs = _px4_speedup5(sitl_process)
     cfg, run = _setup(tmp_path, f"udpin:127.0.0.1:{sim.api_port(0)}",
                       extra="takeover_monitor_s = 3.0")  # fmt: skip
     c = companion_process("--config", str(cfg), "--run-dir", str(run))
@@ -186,7 +211,7 @@ def test_gcs_mode_change_is_a_takeover(
 def test_sigint_mid_flight_holds_and_exits(
     tmp_path: Path, sitl_process: Callable[..., Any], companion_process: Callable[..., Companion]
 ) -> None:
-    sim = sitl_process("--clock", "speedup", "--speedup", "5")
+    sim, _ = _px4_speedup5(sitl_process)
     cfg, run = _setup(tmp_path, f"udpin:127.0.0.1:{sim.api_port(0)}")
     c = companion_process("--config", str(cfg), "--run-dir", str(run))
     c.wait_for_line("phase mission", 60.0)

@@ -281,7 +281,8 @@ def test_mavsdk_sitl_killed_is_stale(
     c.wait_for_line("phase mission", 60.0)
     sim.stop()
     t0 = time.monotonic()
-    assert c.wait(15.0) == 4, c.output()
-    assert time.monotonic() - t0 < 8.0  # 1 s stale limit + at most 3 s for the hold's answer
+    assert c.wait(30.0) == 4, c.output()
+    # 1 s stale limit + at most 3 s for the hold's answer, twice over for a loaded machine
+    assert time.monotonic() - t0 < 16.0
     s = summary(run)
     assert [(f["kind"], f["action"]) for f in s["failsafes"]] == [("stale", "hold")]

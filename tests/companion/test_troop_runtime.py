@@ -35,13 +35,17 @@ class FakeLink:
         self.answers: list[tuple[ShapeCommand, int, str]] = []
         self.samples: dict[int, list[SwarmSample]] = {}
         self.commands: list[ShapeCommand] = []
+        self.waits = 0
+        """calls of ``wait``: the runtime waits for a peer's sample only through it"""
 
     def open(self) -> None: ...
     def close(self) -> None: ...
     def poll(self, now_wall_s: float | None = None) -> int:
         return 0
 
-    def wait(self, timeout_s: float) -> None: ...
+    def wait(self, timeout_s: float) -> None:
+        self.waits += 1
+
     def publish(self, s: SwarmSample, skip: frozenset[int] = frozenset(),
                 heartbeat: bool = True) -> None:  # fmt: skip
         self.published.append(s)
@@ -233,7 +237,10 @@ def test_a_peer_that_left_is_not_waited_for(
     rt.begin_tick(_tick(1120, 0))  # expects the peer's sample of 1100
     waited_s = time.monotonic() - t0
     assert rt.peer_waits_timed_out == timed_out
-    assert (waited_s < 0.2) is (timed_out == 0)
+    if timed_out:  # waited the whole LOCKSTEP_WAIT_S for the sample
+        assert link.waits > 0 and waited_s >= troop.LOCKSTEP_WAIT_S
+    else:  # not waited for at all
+        assert link.waits == 0
 
 
 def test_a_peer_a_wait_timed_out_on_is_waited_for_again_only_when_it_publishes(
@@ -241,13 +248,17 @@ def test_a_peer_a_wait_timed_out_on_is_waited_for_again_only_when_it_publishes(
 ) -> None:
     rt, link = runtime
     link.samples = {2: [_sample(1, 1000, [-10.0, 10.0, -10.0], 5.0)]}  # then silent
-    waited_s = []
+    waited_s: list[float] = []
+    waits: list[int] = []
     for k, t in enumerate((1120, 1140, 1160)):  # each expects the peer's sample of 1100
-        t0 = time.monotonic()
+        t0, n0 = time.monotonic(), link.waits
         rt.begin_tick(_tick(t, k))
         waited_s.append(time.monotonic() - t0)
+        waits.append(link.waits - n0)
     assert rt.peer_waits_timed_out == 1
-    assert waited_s[0] >= troop.LOCKSTEP_WAIT_S and max(waited_s[1:]) < 0.1, waited_s
+    # the first tick waited the whole LOCKSTEP_WAIT_S, the next two not at all
+    assert waited_s[0] >= troop.LOCKSTEP_WAIT_S and waits[0] > 0, (waited_s, waits)
+    assert waits[1:] == [0, 0], waits
     link.samples[2].append(_sample(1, 1100, [-10.0, 10.0, -10.0], 5.1))  # it is back
     rt.begin_tick(_tick(1180, 3))
     assert rt.peer_waits_timed_out == 1  # its sample of 1100 is in

@@ -11,11 +11,17 @@ Each started process gets its own ``--port-offset`` (a block of free ports), its
 output goes to files in the test's tmp folder (shown on failure), and the
 fixture terminates it by PID at the end of the test, killing it if it does not
 exit within 5 s.
+
+The fixture returns once the process has bound its last port, read from
+``/proc/net/udp`` and the process's own file descriptors: probing by binding the port
+(the fallback where /proc is missing) can take it just as the SITL binds it, which
+then exits with "port in use".
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import subprocess
 import sys
@@ -23,6 +29,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -39,6 +46,30 @@ _used_offsets: set[int] = set()
 
 
 _leases: list[PortLease] = []
+
+
+def udp_ports_bound_by(pid: int) -> set[int] | None:
+    """The local UDP ports (IPv4) of the sockets process ``pid`` holds, from /proc
+    without touching the ports; None where that cannot be read (no /proc: not Linux)."""
+    try:
+        fds = os.listdir(f"/proc/{pid}/fd")
+        table = Path("/proc/net/udp").read_text().splitlines()[1:]
+    except OSError:
+        return None
+    inodes = set()
+    for fd in fds:
+        try:
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:  # closed meanwhile
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    ports = set()
+    for line in table:
+        cols = line.split()  # sl local_address rem_address st ... uid timeout inode ...
+        if len(cols) > 9 and cols[9] in inodes:
+            ports.add(int(cols[1].rsplit(":", 1)[1], 16))
+    return ports
 
 
 def free_port_offset(n_vehicles: int) -> int:
@@ -107,7 +138,7 @@ def sitl_process(
     """Factory: start ``sitl-sim`` with extra arguments; every process is stopped afterwards."""
     started: list[SitlProcess] = []
 
-    def start(*args: str, vehicles: int = 1, wait_s: float = 20.0) -> SitlProcess:
+    def start(*args: str, vehicles: int = 1, wait_s: float = 90.0) -> SitlProcess:
         offset = free_port_offset(vehicles)
         k = len(started)
         out, err = tmp_path / f"sitl{k}.out", tmp_path / f"sitl{k}.err"
@@ -119,15 +150,24 @@ def sitl_process(
             proc = subprocess.Popen(cmd, cwd=ROOT, stdout=fo, stderr=fe)
         sim = SitlProcess(proc, offset, vehicles, out, err)
         started.append(sim)
+        # a cold numba cache (the first start after a clone) compiles for many seconds
+        # before the SITL binds anything, more on a loaded machine: wait_s is generous
         deadline = time.monotonic() + wait_s
-        last_port = API_LOCAL + offset + vehicles - 1
-        while True:  # ready once the last vehicle's API socket is bound
+        # the endpoints bind vehicle by vehicle, API then GCS: the last one's last port
+        last = [API_LOCAL + offset + vehicles - 1]
+        if "--no-gcs-link" not in args:
+            last.append(GCS_LOCAL + offset + vehicles - 1)
+        while True:  # ready once the last vehicle's sockets are bound
             if proc.poll() is not None:
                 raise RuntimeError(f"sitl-sim exited with {proc.returncode}:\n{sim.output()}")
-            if not _free(last_port):
+            bound = udp_ports_bound_by(proc.pid)
+            if bound is None:  # no /proc: probe by binding (racy, see the module doc)
+                if not any(_free(p) for p in last):
+                    return sim
+            elif bound.issuperset(last):
                 return sim
             if time.monotonic() > deadline:
-                raise RuntimeError(f"sitl-sim did not bind port {last_port} in {wait_s} s")
+                raise RuntimeError(f"sitl-sim did not bind ports {last} in {wait_s} s")
             time.sleep(0.05)
 
     yield start
@@ -136,6 +176,30 @@ def sitl_process(
         sim.stop()
         if failed:
             print(f"--- sitl-sim output (offset {sim.offset}) ---\n{sim.output()}")
+
+
+def sitl_tlog(path: Path, *types: str) -> list[tuple[int, Any]]:
+    """(simulated time [ms], message) of every message of ``types`` (all if none) in a
+    ``--log-dir`` tlog, in order: what the SITL sent and received, stamped with its own
+    simulated time (read it after the process has stopped: the tlog is buffered)."""
+    from pymavlink import mavutil
+
+    from sitl_sim.mavlink.telemetry import SIM_EPOCH_UNIX_S
+
+    conn = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    out = []
+    try:
+        while (m := conn.recv_match(type=list(types) or None)) is not None:
+            if m.get_type() != "BAD_DATA":
+                out.append((round(m._timestamp * 1000.0) - SIM_EPOCH_UNIX_S * 1000, m))
+    finally:
+        conn.close()
+    return out
+
+
+def sitl_events(folder: Path) -> list[dict[str, Any]]:
+    """The records of a ``--log-dir``'s events.jsonl (``t_s`` is simulated time)."""
+    return [json.loads(ln) for ln in (folder / "events.jsonl").read_text().splitlines()]
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -278,9 +278,17 @@ class LockstepClient:
 
         Returns True once every vehicle has answered ``until_ms``, or once ``stop()`` is
         true (checked after every datagram); False at the end of ``wall_s``.
+
+        A tick whose telemetry an earlier call read without answering it (``answer``
+        False, or beyond its ``until_ms``) is answered first: the world waits for that
+        answer, so no further datagram would come to prompt it.
         """
         if answer and not self.started:
             self.start()
+        if answer:
+            for v in self.vehicles:
+                if v.newest_ms >= v.next_tick_ms and (until_ms is None or v.answered_ms < until_ms):
+                    self._answer(v, v.newest_ms)
         deadline = time.monotonic() + wall_s
         socks = list(self._by_sock)
         while True:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import random
-import time
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -161,13 +160,16 @@ def test_fuzz_storm_does_not_stop_or_move_a_hovering_vehicle(sitl_process) -> No
             worst["dz_m"] = max(worst["dz_m"], abs(m.z - lp0.z))
         return False
 
-    t0 = time.monotonic()
+    # heartbeats and the warnings' rate limit follow simulated time: judged over the
+    # simulated span of the storm (a loaded machine's real-time world may lag the wall)
+    sim0_ms = c.newest_ms
     for k in range(0, len(frames), 25):  # 3000 frames in 120 bursts over ~3 s
         for f in frames[k : k + 25]:
             c.conn.write(f)
         c.pump(sim_s=0.025, until=watch, wall_s=1.0)
     c.pump(sim_s=1.0, until=watch, wall_s=3.0)
-    storm_s = time.monotonic() - t0
+    storm_s = (c.newest_ms - sim0_ms) / 1000.0
+    assert storm_s > 2.0, f"the storm lasted only {storm_s:.2f} s of simulated time"
 
     assert sim.proc.poll() is None, sim.output()
     assert len(c.heartbeats) - n_hb >= math.floor(storm_s) - 1, "HEARTBEAT stopped"

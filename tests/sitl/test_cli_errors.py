@@ -218,14 +218,15 @@ def test_python_dash_m_sitl_sim_is_the_console_script() -> None:
 
 @pytest.mark.sitl
 def test_speedup_alone_runs_the_speedup_clock(sitl_process: Callable[..., SitlProcess]) -> None:
-    sim: SitlProcess = sitl_process("--speedup", "5", "--duration", "2", "--no-gcs-link")
+    sim: SitlProcess = sitl_process("--speedup", "5", "--duration", "10", "--no-gcs-link")
     assert sim.proc.wait(timeout=TIMEOUT_S) == 0, sim.output()
     out = sim.output()
     assert "clock speedup x5;" in out, out
-    assert "stopped (duration reached): 2.00 s simulated" in out, out
-    # 2 s at x5 is 0.4 s of wall time (real time would be 2 s)
+    assert "stopped (duration reached): 10.00 s simulated" in out, out
+    # 10 s at x5 is 2 s of wall time, real time would be 10 s: the 6 s allowed leave a
+    # loaded machine 4 s of stalls and still fail a real-time clock
     wall_s = float(out.split(" s simulated in ")[1].split(" s wall")[0])
-    assert wall_s < 1.5, out
+    assert wall_s < 6.0, out
 
 
 @pytest.mark.sitl

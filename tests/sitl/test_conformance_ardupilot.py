@@ -7,12 +7,14 @@ climb-rate demand, GUID_OPTIONS = 8 collective thrust, GUID_TIMEOUT.
 
 from __future__ import annotations
 
+import json
 import statistics
+from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from tests.sitl.conftest import SitlProcess
+from tests.sitl.conftest import SitlProcess, sitl_events, sitl_tlog
 from tests.sitl.lockstep_client import Setpoint, StreamClient
 
 pytestmark = pytest.mark.sitl
@@ -81,14 +83,28 @@ def test_heartbeat_only_until_streams_are_requested(sitl_process) -> None:  # ty
     assert {"SYS_STATUS", "GPS_RAW_INT", "LOCAL_POSITION_NED", "SYSTEM_TIME"} <= set(c.latest)
 
 
-def test_modes_and_arming_after_the_estimator_is_ready(sitl_process) -> None:  # type: ignore[no-untyped-def]
-    c = _client(sitl_process(*AP))
+def test_modes_and_arming_after_the_estimator_is_ready(sitl_process, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    # the estimator gets ready later than the default 2 s (0.5 s of wall time at x4, less
+    # than a loaded machine may need to connect): the first arm must come before it
+    ready_ms = 8000
+    params = tmp_path / "params"
+    params.mkdir()
+    (params / "vehicle0.json").write_text(
+        json.dumps({"persona": "ardupilot", "params": {"SIM_EKF_READY_T": ready_ms / 1000}})
+    )
+    c = _client(sitl_process(*AP, "--param-dir", str(params)))
     _all_streams(c)
-    assert c.newest_ms < 1500, "too slow to test before SIM_EKF_READY_T"
     assert c.command(400, 1).result == MAV_RESULT_FAILED  # in STABILIZE, estimator not ready
+    # the ACK went out before the next ATTITUDE: the arm was judged before that one's stamp
+    assert c.wait("ATTITUDE").time_boot_ms < ready_ms, "too slow to test before SIM_EKF_READY_T"
+    c.mav.param_request_read_send(1, 1, b"SIM_EKF_READY_T", -1)
+    assert (
+        c.wait("PARAM_VALUE", lambda p: p.param_id == "SIM_EKF_READY_T").param_value
+        == ready_ms / 1000
+    )
     assert c.command(176, 1, GUIDED_NOGPS).result == MAV_RESULT_ACCEPTED
     c.heartbeat(lambda h: h.custom_mode == GUIDED_NOGPS)
-    c.pump(until=lambda m: c.newest_ms >= 2100, wall_s=5)
+    assert c.pump(until=lambda m: c.newest_ms >= ready_ms + 100, wall_s=15) is not None
     assert c.command(176, 1, GUIDED).result == MAV_RESULT_ACCEPTED
     hb = c.heartbeat(lambda h: h.custom_mode == GUIDED)
     assert hb.autopilot == 3 and hb.base_mode & 1
@@ -130,15 +146,15 @@ def test_guid_options_8_makes_thrust_collective(sitl_process) -> None:  # type: 
     assert v1 < vz - 2.0, f"thrust 0.1 collective did not slow the climb ({vz:.2f} -> {v1:.2f})"
 
 
-def test_guid_timeout_levels_and_stops_the_climb(sitl_process) -> None:  # type: ignore[no-untyped-def]
-    c = _client(sitl_process(*AP))
+def test_guid_timeout_levels_and_stops_the_climb(sitl_process, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    log = tmp_path / "log"
+    sim = sitl_process(*AP, "--log-dir", str(log))
+    c = _client(sim)
     _airborne_nogps(c)
     c.stream(None)  # last target: climb at 1.25 m/s
-    t_last = c.last_setpoint_sent_ms
     n = len(c.texts)
-    c.pump(until=lambda m: any("timed out" in t for _, t in c.texts[n:]), wall_s=5)
-    t_out = next(t for t, x in c.texts[n:] if "timed out" in x)
-    assert 2.95 <= (t_out - t_last) / 1000.0 <= 3.15, (t_last, t_out)  # GUID_TIMEOUT 3 s
+    c.pump(until=lambda m: any("timed out" in t for _, t in c.texts[n:]), wall_s=10)
+    assert any("timed out" in t for _, t in c.texts[n:]), c.texts[n:]
     vz_before = -c.latest["GLOBAL_POSITION_INT"].vz / 100.0
     assert vz_before > 0.8  # still climbing until the timeout
     c.pump(sim_s=2.0)
@@ -146,3 +162,13 @@ def test_guid_timeout_levels_and_stops_the_climb(sitl_process) -> None:  # type:
     att = c.wait("ATTITUDE")
     assert abs(vz) < 0.2 and abs(att.roll) < 0.05 and abs(att.pitch) < 0.05, (vz, att)
     assert c.heartbeat().custom_mode == GUIDED_NOGPS  # stays in the mode, holding
+    # GUID_TIMEOUT 3 s counts from the target's arrival: timed from the SITL's own log
+    # (simulated time), not from the client's stamps, which lag it by the link's latency
+    sim.stop()
+    (t_out,) = [
+        round(1000 * e["t_s"]) for e in sitl_events(log) if "attitude target timed out" in e["text"]
+    ]
+    received = [t for t, m in sitl_tlog(log / "vehicle0.tlog", "SET_ATTITUDE_TARGET")
+                if m.get_srcSystem() == 255 and t <= t_out]  # fmt: skip
+    assert received, "no set-point in the tlog"
+    assert 2.95 <= (t_out - received[-1]) / 1000.0 <= 3.15, (received[-1], t_out)

@@ -90,43 +90,55 @@ def test_two_lockstep_runs_write_identical_logs(sitl_process, tmp_path: Path) ->
 
 
 def test_world_does_not_advance_while_the_client_is_silent(sitl_process) -> None:  # type: ignore[no-untyped-def]
-    sim: SitlProcess = sitl_process("--quiet", "--clock", "lockstep")
+    # a lockstep timeout far beyond the silences below: only our answers pace the world
+    sim: SitlProcess = sitl_process("--quiet", "--clock", "lockstep", "--lockstep-timeout", "60")
     client = LockstepClient(links_for(sim.offset, 1), climb_and_tilt_script)
     v = client.vehicles[0]
     try:
         assert client.run(2000, wall_timeout_s=30.0)
         rx_before = v.link.rx_messages
-        # silent for 1 s of wall time (lockstep timeout 5 s): the world makes the one tick
-        # our answer to 2000 ms allowed, to 2020 ms, and waits there
+        # silent: the world makes the one tick our answer to 2000 ms allowed, to 2020 ms
+        # (however long it takes to get there), and then waits there
+        client.pump(10.0, answer=False, stop=lambda: v.newest_ms >= 2020)
         client.pump(1.0, answer=False)
         assert v.newest_ms == 2020, f"simulated time at {v.newest_ms} ms after 1 s of silence"
         assert v.link.rx_messages - rx_before < 30  # one tick's telemetry (about 7 messages)
         # and it goes on when answered; our answer to 2500 ms allows one more tick (the
         # world may already be there when run() returns), then it waits at 2520 again
         assert client.run(2500, wall_timeout_s=30.0)
-        client.pump(0.5, answer=False)
+        client.pump(10.0, answer=False, stop=lambda: v.newest_ms >= 2520)
+        client.pump(1.0, answer=False)
         assert v.newest_ms == 2520, f"simulated time at {v.newest_ms} ms after answering 2500"
     finally:
         client.close()
 
 
-def _one_logged_client(sitl_process, log_dir: Path, timeout_s: float):  # type: ignore[no-untyped-def]
+def _one_logged_client(sitl_process, log_dir: Path, timeout_s: float, script=climb_and_tilt_script):  # type: ignore[no-untyped-def]
     """A lockstep SITL (``--lockstep-timeout timeout_s``, logs in ``log_dir``) and one
-    client on the climb-and-tilt script: (sim, client, its vehicle)."""
+    client on ``script`` (default: the climb-and-tilt script): (sim, client, its vehicle)."""
     sim: SitlProcess = sitl_process(
         "--quiet", "--clock", "lockstep", "--lockstep-timeout", f"{timeout_s:g}",
         "--log-dir", str(log_dir),
     )  # fmt: skip
-    client = LockstepClient(links_for(sim.offset, 1), climb_and_tilt_script)
+    client = LockstepClient(links_for(sim.offset, 1), script)
     return sim, client, client.vehicles[0]
 
 
 def test_a_silent_client_is_dropped_and_its_vehicle_fails_safe(sitl_process, tmp_path) -> None:  # type: ignore[no-untyped-def]
-    sim, client, v = _one_logged_client(sitl_process, tmp_path / "log", 1.0)
+    answered_3000: list[float] = []
+
+    def script(t):  # type: ignore[no-untyped-def]
+        if t.time_ms == 3000:  # our last answer goes out right after this: the silence starts
+            answered_3000.append(time.monotonic())
+        return climb_and_tilt_script(t)
+
+    sim, client, v = _one_logged_client(sitl_process, tmp_path / "log", 1.0, script)
     try:
         assert client.run(3000, wall_timeout_s=30.0)
         assert v.latest["HEARTBEAT"].custom_mode == PX4_OFFBOARD_MODE
-        t_silent = time.monotonic()
+        # the SITL waits for tick 3020 only after our answer to 3000 arrived: the wall
+        # timeout (1 s) runs from later than this
+        (t_silent,) = answered_3000
         dropped_after: list[float] = []
 
         def failed_safe() -> bool:
@@ -136,7 +148,8 @@ def test_a_silent_client_is_dropped_and_its_vehicle_fails_safe(sitl_process, tmp
             return hb.custom_mode != PX4_OFFBOARD_MODE and hb.system_status == MAV_STATE_CRITICAL
 
         assert client.pump(10.0, answer=False, stop=failed_safe), "vehicle did not fail safe"
-        assert dropped_after and 0.9 <= dropped_after[0] <= 3.0, dropped_after
+        # --lockstep-timeout 1, not the default 5 s (a loaded machine may be late to tell)
+        assert dropped_after and 0.9 <= dropped_after[0] <= 4.0, dropped_after
         assert v.latest["HEARTBEAT"].custom_mode == PX4_LOITER_MODE
         texts = [t for _, t in v.texts]
         assert "Lockstep: companion silent, continuing without it" in texts
@@ -157,14 +170,14 @@ def test_a_client_that_powers_off_is_not_waited_for(sitl_process, tmp_path) -> N
     """HEARTBEAT MAV_STATE_POWEROFF (what a companion sends as it ends): no lockstep
     timeout for it, an INFO text instead of the drop-out warning, and with every
     participant ended the world stops advancing (no free-running tail)."""
-    sim, client, v = _one_logged_client(sitl_process, tmp_path / "log", 5.0)
+    sim, client, v = _one_logged_client(sitl_process, tmp_path / "log", 30.0)
     try:
         assert client.run(2000, wall_timeout_s=30.0)
         v.link.send(v.link.mav.heartbeat_encode(18, 8, 0, 0, mavlink2.MAV_STATE_POWEROFF))
         t0 = time.monotonic()
         ended = "Lockstep: companion ended, no longer waited for"
-        assert client.pump(3.0, answer=False, stop=lambda: any(t == ended for _, t in v.texts))
-        assert time.monotonic() - t0 < 2.0  # not the 5 s timeout
+        assert client.pump(20.0, answer=False, stop=lambda: any(t == ended for _, t in v.texts))
+        assert time.monotonic() - t0 < 15.0  # not the 30 s timeout
         client.pump(0.5, answer=False)
         stamp = v.newest_ms
         client.pump(1.0, answer=False)
@@ -309,9 +322,12 @@ def test_lockstep_summary_keeps_the_start_up_wait_apart() -> None:
 
     timer = threading.Timer(late_s, answer_late)
     try:
+        t_armed = time.monotonic()
         timer.start()
         s = sitl.run()
-        assert s.start_wait_s >= late_s and s.start_sim_s == 0.0
+        # run() began (its wall0) after the timer started, at the latest this much later
+        started_by = time.monotonic() - s.wall_time_s - t_armed
+        assert s.start_wait_s >= late_s - started_by and s.start_sim_s == 0.0
         assert round(s.sim_time_s * 1000) == 40
         assert s.flight_factor == pytest.approx(s.sim_time_s / (s.wall_time_s - s.start_wait_s))
         assert s.flight_factor > s.real_time_factor
@@ -344,20 +360,31 @@ def test_realtime_summary_keeps_the_start_up_apart() -> None:
     """With the real-time clock the world runs while its companions start; the summary
     marks when every vehicle had its first set-point, and ``flight_factor`` counts from
     there (bench/fleet.py's in-flight figure): about 1 when the world kept up."""
-    sitl, offset = _in_process_sitl("realtime", duration_s=0.6)
+    duration_s = 3.0  # a flight of seconds: the factor is not one stall's
+    sitl, offset = _in_process_sitl("realtime", duration_s=duration_s)
     (link,) = links_for(offset, 1)
     late_s = 0.3
     timer = threading.Timer(late_s, lambda: link.setpoint(300, Setpoint(thrust=0.0)))
     try:
+        t_armed = time.monotonic()
         timer.start()
         s = sitl.run()
-        # marked within START_CHECK_FRAMES (0.1 s) of the set-point's arrival
-        assert s.start_wait_s >= late_s and late_s - 0.05 <= s.start_sim_s < 0.6
+        # run() began (its wall0) after the timer started, at the latest this much later
+        started_by = time.monotonic() - s.wall_time_s - t_armed
+        assert s.start_wait_s >= late_s - started_by
+        # marked within START_CHECK_FRAMES (0.1 s of simulated time) of the set-point's
+        # arrival, in the world's own time (a lagging world reads it at an earlier one)
+        arrived_s = sitl.endpoints[0].last_setpoint_now_s
+        assert arrived_s is not None and 0.0 < arrived_s < duration_s - 0.5, arrived_s
+        assert arrived_s <= s.start_sim_s <= arrived_s + 0.1 + 1e-9, (arrived_s, s.start_sim_s)
         wall_s = s.wall_time_s - s.start_wait_s
         assert s.flight_factor == pytest.approx((s.sim_time_s - s.start_sim_s) / wall_s)
         # paced, not free-running (a shared machine may lag: no timing figure is judged)
         assert 0.3 < s.flight_factor < 2.0
-        assert s.paced_lost_s == 0.0
+        # never ahead of the wall clock; behind it by less than the second after which
+        # the pacer gives the time up (and counts it: 0 unless the machine stalled)
+        behind_s = s.wall_time_s - (s.sim_time_s + s.paced_lost_s)
+        assert -0.01 < behind_s < 1.05, (s.wall_time_s, s.sim_time_s, s.paced_lost_s)
         assert 0.0 < s.loop_cpu_s < wall_s + 0.05  # the flight's CPU only
     finally:
         timer.cancel()

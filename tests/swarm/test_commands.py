@@ -117,9 +117,14 @@ def test_cli_signed(links, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     port = free_port()
     link = links(port, [], sysid=1, signing_key=KEY)
     with _member(link, 0, "ok") as shapes:
-        argv = ["formation", "--to", addr(port), "--shape", "v", "--timeout", "1"]
-        assert main([*argv, "--signing-key", str(keyfile)]) == 0
-        assert main(argv) == 3  # unsigned: dropped by the member, never answered
+        argv = ["formation", "--to", addr(port), "--shape", "v"]
+        # answered: the timeout only bounds a loaded machine's delays
+        assert main([*argv, "--timeout", "5", "--signing-key", str(keyfile)]) == 0
+        # unsigned: dropped by the member, never answered (sent, then re-sent every 0.5 s)
+        assert main([*argv, "--timeout", "2"]) == 3
+        deadline = time.monotonic() + 5.0  # the member's thread counts what it has read
+        while link.counters["sig_unsigned"] < 2 and time.monotonic() < deadline:
+            time.sleep(0.02)
     assert shapes == ["v"] and link.counters["sig_unsigned"] >= 2
     assert "no answer from" in capsys.readouterr().err
 
@@ -129,7 +134,7 @@ def test_cli_no_answer_within_timeout(capsys: pytest.CaptureFixture[str]) -> Non
     t0 = time.monotonic()
     rc = main(["formation", "--to", addr(port), "--shape", "line", "--timeout", "1"])
     elapsed = time.monotonic() - t0
-    assert rc == 3 and elapsed < 2.0
+    assert rc == 3 and 1.0 <= elapsed < 4.0  # the timeout, then it gives up
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"no answer from 127.0.0.1:{port} within 1 s" in err[0]
 
