@@ -416,7 +416,7 @@ class FlightSequence:
                    f"a climb rate (up {self.thrust.speed_up_m_s:g} m/s, "
                    f"down {self.thrust.speed_dn_m_s:g} m/s)"),
             )  # fmt: skip
-        elif self.unused_streams == "off":
+        elif self.unused_streams == "off" and not self.check_only:  # --check changes nothing
             self._streams_to_stop = PX4_UNUSED_STREAMS
             self._stop_unused_streams()
         self.check_report["thrust_semantics"] = self.thrust.semantics
