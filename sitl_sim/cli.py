@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import socket
 import sys
 import time
@@ -451,13 +452,19 @@ def _main(argv: list[str] | None) -> int:
         if cfg.clock.kind == "lockstep":
             print(_waiting_line(cfg), flush=True)
     t0 = time.monotonic()
+    stop = _StopOnSignal()
     try:
+        stop.install()
         summary = sitl.run(None if args.quiet else _progress)
     except KeyboardInterrupt:
         summary = sitl.summary
-        summary.reason = "interrupted"
+        summary.reason = f"interrupted by {stop.name}" if stop.name else "interrupted"
     finally:
-        sitl.close()
+        stop.closing()
+        try:
+            sitl.close()  # the logs are written out here
+        finally:
+            stop.restore()
     if not args.quiet:
         wall = time.monotonic() - t0
         print(
@@ -475,6 +482,42 @@ def _main(argv: list[str] | None) -> int:
             flush=True,
         )
     return 0
+
+
+class _StopOnSignal:
+    """SIGINT and SIGTERM end the run as Ctrl-C does: the loop stops, the logs are
+    written out (``Sitl.close``) and the end line printed.
+
+    Installed explicitly, so that SIGINT works also when the SITL was started with it
+    ignored (a child of a non-interactive shell's ``&``): Python keeps an inherited
+    "ignore". SIGTERM (what the launcher sends if SIGINT did not end it, and what a dying
+    launcher's PDEATHSIG sends) would otherwise kill the process with the tlogs and
+    ground truth still in their buffers. A second signal while the logs are being
+    written is ignored; SIGKILL remains the hard stop.
+    """
+
+    def __init__(self) -> None:
+        self.name = ""
+        self._closing = False
+        self._old: dict[int, object] = {}
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum: int, _frame: object) -> None:
+        if self._closing or self.name:
+            return  # already stopping: let the logs be written
+        self.name = signal.Signals(signum).name
+        raise KeyboardInterrupt
+
+    def closing(self) -> None:
+        self._closing = True
+
+    def restore(self) -> None:
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)  # type: ignore[arg-type]
+        self._old.clear()
 
 
 def _flight_phrase(kind: str, summary: RunSummary) -> str:

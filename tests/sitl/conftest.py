@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -138,7 +139,9 @@ def sitl_process(
     """Factory: start ``sitl-sim`` with extra arguments; every process is stopped afterwards."""
     started: list[SitlProcess] = []
 
-    def start(*args: str, vehicles: int = 1, wait_s: float = 90.0) -> SitlProcess:
+    def start(
+        *args: str, vehicles: int = 1, wait_s: float = 90.0, ignore_sigint: bool = False
+    ) -> SitlProcess:
         offset = free_port_offset(vehicles)
         k = len(started)
         out, err = tmp_path / f"sitl{k}.out", tmp_path / f"sitl{k}.err"
@@ -147,7 +150,9 @@ def sitl_process(
             "--port-offset", str(offset), *args,
         ]  # fmt: skip
         with out.open("wb") as fo, err.open("wb") as fe:
-            proc = subprocess.Popen(cmd, cwd=ROOT, stdout=fo, stderr=fe)
+            # ignore_sigint: started as a non-interactive shell's `&` starts its children
+            pre = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if ignore_sigint else None
+            proc = subprocess.Popen(cmd, cwd=ROOT, stdout=fo, stderr=fe, preexec_fn=pre)
         sim = SitlProcess(proc, offset, vehicles, out, err)
         started.append(sim)
         # a cold numba cache (the first start after a clone) compiles for many seconds
