@@ -189,6 +189,9 @@ class TroopRuntime:
         self._stalled: dict[int, int] = {}
         """sysid -> the newest stamp [ms] of a peer whose sample a wait timed out on; not
         waited for again until it publishes a newer one (``_wait_for_peers``)"""
+        self._peers_in: tuple[int, int, int | None] | None = None
+        """(expected, boundary, rx_samples) of the last wait that found every due sample
+        in: a later tick with the same three has nothing to wait for (``_wait_for_peers``)"""
         self._last_sent: SwarmSample | None = None
         self._view_sample: dict[int, SwarmSample] = {}  # member -> sample of its view
         self._view_time = np.zeros(MEMBER_IDS)  # stamp_ms, or received_wall_s (wall clock)
@@ -252,10 +255,18 @@ class TroopRuntime:
         """Wait (up to LOCKSTEP_WAIT_S) until every live peer's newest sample is stamped
         at or after the last publish time before ``tick``."""
         expected = ((tick.stamp_ms - 1) // self.period_ms) * self.period_ms
+        boundary = period_start_ms(expected, self.far_period_ms)
+        counters = self.link.counters
+        rx = counters.get("rx_samples")  # None: a link that does not count (never skip)
+        if rx is not None and self._peers_in == (expected, boundary, rx):
+            # every sample due was in at an earlier tick, and none came since: still in
+            # (a later tick can only make a peer not live, never missing again)
+            self._look_up(tick)
+            return
         timeout_ms = self.plan.spec.leader_timeout_s * 1000.0
         deadline = time.monotonic() + LOCKSTEP_WAIT_S
-        boundary = period_start_ms(expected, self.far_period_ms)
         while True:
+            rx = counters.get("rx_samples")  # samples arrive in link.poll / link.wait only
             self._look_up(tick)
             if expected != boundary:  # far peers sent only the boundary's
                 missing = self._far_missing(tick.stamp_ms, expected, boundary, timeout_ms)
@@ -266,6 +277,7 @@ class TroopRuntime:
                 missing = i > 0 and tick.stamp_ms - newest[i - 1] < timeout_ms
             remaining = deadline - time.monotonic()
             if not missing:
+                self._peers_in = None if rx is None else (expected, boundary, rx)
                 return
             if remaining <= 0.0:
                 self.peer_waits_timed_out += 1

@@ -22,6 +22,7 @@ from companion.runtime.clock import Tick
 from companion.runtime.logs import RunLogs
 from companion.runtime.troop import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, TroopRuntime
 from companion.swarm.sample import ShapeCommand, SwarmSample
+from uavcore.geo import GeoPoint, NedFrame
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -206,6 +207,78 @@ def test_peers_are_looked_up_only_after_a_change_with_the_same_result(
     assert csv_changed == csv_every
     assert any("member 2 lost" in line for o in outs_every for line in o[3])
     assert lookups_changed < lookups_every / 2  # the look-ups were skipped
+
+
+class NewestCountingLink(CountingLink):
+    """A CountingLink that also counts ``newest()``: what a lockstep wait scans."""
+
+    def __init__(self, counted: bool) -> None:
+        super().__init__(counted)
+        self.scans = 0
+        self.sysid = 2
+        self.frame = NedFrame(GeoPoint(47.397742, 8.545594, 488.0))  # its far-peer states
+
+    def newest(self) -> list[SwarmSample]:
+        self.scans += 1
+        return super().newest()
+
+
+def _fly_far(tmp_path: Path, counted: bool) -> tuple[bytes, list[Output], int]:
+    """Member 1 with a near leader (10 Hz) and a far member 2 (200 m off, publishing
+    only at the 2 Hz boundaries): the lockstep wait's between-boundary scan. (Until
+    member 1 has its own boundary state member 2 counts as near: those waits time out,
+    LOCKSTEP_WAIT_S 0, and stall on it; the last output says how many.)"""
+    text = (ROOT / "configs" / "missions" / "paper_free.toml").read_text()
+    old = "leader_timeout_s = 1.0\n"
+    assert old in text
+    mission = tmp_path / "far.toml"
+    mission.write_text(text.replace(old, old + "far_peer_m = 30.0\n"))
+    plan = troop_plan(load_mission(mission))
+    link = NewestCountingLink(counted)
+    logs = RunLogs(tmp_path, "m1", echo=False)
+    rt = TroopRuntime(plan, 1, link, logs, stamp_ages=True, lockstep=True,  # type: ignore[arg-type]
+                      publish_hz=10.0)  # fmt: skip
+    rt.open(tmp_path)
+    outs: list[Output] = []
+    for k, t in enumerate(range(1000, 5000, 20)):
+        if t % 100 == 0:
+            link.add(_sample(0, t, [0.002 * (t - 1000), 0.0, -10.0], 0.001 * (t - 1000)))
+        if t % 500 == 0:
+            link.add(_sample(2, t, [-10.0, 200.0, -10.0], 0.001 * (t - 1000)))
+        rt.begin_tick(_tick(t, k))
+        out = rt.step(_state([-9.0, -8.0, -10.0], t))
+        r = out.reference
+        outs.append((r.pos_ned_m.tobytes(), r.vel_ned_m_s.tobytes(), out.mode, out.notes))
+        rt.end_tick(_state([-9.0, -8.0, -10.0], t), 6, 4)
+    outs.append((b"", b"", Mode.LEAD, (f"timed out {rt.peer_waits_timed_out}",)))
+    rt.close()
+    logs.close()
+    return (tmp_path / "troop.csv").read_bytes(), outs, link.scans
+
+
+def test_a_lockstep_wait_with_nothing_new_to_wait_for_is_skipped_with_the_same_result(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Between two publishes no sample arrives, and a wait that found every due sample in
+    finds them in again: with the link's rx_samples count the scan is skipped."""
+    monkeypatch.setattr(troop, "LOCKSTEP_WAIT_S", 0.0)  # the fake link never delivers late
+    checks = [0]
+    is_missing = troop.TroopRuntime._is_missing
+
+    def counting(self: TroopRuntime, *args: object) -> bool:
+        checks[0] += 1
+        return is_missing(self, *args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(troop.TroopRuntime, "_is_missing", counting)
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    csv_every, outs_every, _ = _fly_far(tmp_path / "a", counted=False)
+    checks_every, checks[0] = checks[0], 0
+    csv_skip, outs_skip, _ = _fly_far(tmp_path / "b", counted=True)
+    assert outs_skip == outs_every
+    assert csv_skip == csv_every
+    # the wait's per-peer checks (the look-ups are skipped either way with the count)
+    assert checks_every > 150 and checks[0] < checks_every / 2, (checks_every, checks[0])
 
 
 def test_leaving_repeats_the_last_sample_with_phase_done(
