@@ -417,8 +417,11 @@ class FlightSequence:
                    f"down {self.thrust.speed_dn_m_s:g} m/s)"),
             )  # fmt: skip
         elif self.unused_streams == "off" and not self.check_only:  # --check changes nothing
+            # asked at the first health tick, not here: a tick's commands go out before its
+            # set-point, so a lockstep SITL applies them at a tick boundary known in
+            # advance (here, after the connect step answered its last tick, they would
+            # reach it at whatever point of its next tick the wall clock decides)
             self._streams_to_stop = PX4_UNUSED_STREAMS
-            self._stop_unused_streams()
         self.check_report["thrust_semantics"] = self.thrust.semantics
         self._enter(Phase.HEALTH)
 
