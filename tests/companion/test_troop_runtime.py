@@ -8,6 +8,7 @@ import dataclasses
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -169,15 +170,38 @@ class CountingLink(FakeLink):
 Output = tuple[bytes, bytes, Mode, tuple[str, ...]]
 
 
+def _fly_tick(rt: TroopRuntime, t: int, k: int) -> Output:
+    """One lockstep tick of member 1, held at (-9, -8, -10) m: its reference and notes."""
+    rt.begin_tick(_tick(t, k))
+    out = rt.step(_state([-9.0, -8.0, -10.0], t))
+    r = out.reference
+    taken = (r.pos_ned_m.tobytes(), r.vel_ned_m_s.tobytes(), out.mode, out.notes)
+    rt.end_tick(_state([-9.0, -8.0, -10.0], t), 6, 4)
+    return taken
+
+
+def _member1(plan: Any, link: FakeLink, tmp_path: Path) -> tuple[TroopRuntime, RunLogs]:
+    """Member 1's lockstep runtime on ``link`` (logs and troop.csv in ``tmp_path``)."""
+    logs = RunLogs(tmp_path, "m1", echo=False)
+    rt = TroopRuntime(plan, 1, link, logs, stamp_ages=True, lockstep=True,  # type: ignore[arg-type]
+                      publish_hz=10.0)  # fmt: skip
+    rt.open(tmp_path)
+    return rt, logs
+
+
+def _landed(rt: TroopRuntime, logs: RunLogs, tmp_path: Path) -> bytes:
+    """Close the runtime and its logs; the troop.csv it wrote."""
+    rt.close()
+    logs.close()
+    return (tmp_path / "troop.csv").read_bytes()
+
+
 def _fly(tmp_path: Path, counted: bool) -> tuple[bytes, list[Output], int]:
     """Member 1 following a leader and a third member (whose companion stops at 3 s),
     samples arriving early (stamped at the tick: held back) and late."""
     plan = troop_plan(load_mission(ROOT / "configs" / "missions" / "paper_free.toml"))
     link = CountingLink(counted)
-    logs = RunLogs(tmp_path, "m1", echo=False)
-    rt = TroopRuntime(plan, 1, link, logs, stamp_ages=True, lockstep=True,  # type: ignore[arg-type]
-                      publish_hz=10.0)  # fmt: skip
-    rt.open(tmp_path)
+    rt, logs = _member1(plan, link, tmp_path)
     outs: list[Output] = []
     for k, t in enumerate(range(1000, 7000, 20)):
         for m, ahead in ((0, 0), (2, 20)):  # member 2's samples come a tick early
@@ -185,14 +209,8 @@ def _fly(tmp_path: Path, counted: bool) -> tuple[bytes, list[Output], int]:
             if stamp % 100 == 0 and not (m == 2 and stamp > 3000):
                 x = 0.002 * (stamp - 1000)
                 link.add(_sample(m, stamp, [x - 10.0 * m, 10.0 * (m - 1), -10.0], x / 2.0))
-        rt.begin_tick(_tick(t, k))
-        out = rt.step(_state([-9.0, -8.0, -10.0], t))
-        r = out.reference
-        outs.append((r.pos_ned_m.tobytes(), r.vel_ned_m_s.tobytes(), out.mode, out.notes))
-        rt.end_tick(_state([-9.0, -8.0, -10.0], t), 6, 4)
-    rt.close()
-    logs.close()
-    return (tmp_path / "troop.csv").read_bytes(), outs, link.lookups
+        outs.append(_fly_tick(rt, t, k))
+    return _landed(rt, logs, tmp_path), outs, link.lookups
 
 
 def test_peers_are_looked_up_only_after_a_change_with_the_same_result(
@@ -233,27 +251,17 @@ def _fly_far(tmp_path: Path, counted: bool) -> tuple[bytes, list[Output], int]:
     assert old in text
     mission = tmp_path / "far.toml"
     mission.write_text(text.replace(old, old + "far_peer_m = 30.0\n"))
-    plan = troop_plan(load_mission(mission))
     link = NewestCountingLink(counted)
-    logs = RunLogs(tmp_path, "m1", echo=False)
-    rt = TroopRuntime(plan, 1, link, logs, stamp_ages=True, lockstep=True,  # type: ignore[arg-type]
-                      publish_hz=10.0)  # fmt: skip
-    rt.open(tmp_path)
+    rt, logs = _member1(troop_plan(load_mission(mission)), link, tmp_path)
     outs: list[Output] = []
     for k, t in enumerate(range(1000, 5000, 20)):
         if t % 100 == 0:
             link.add(_sample(0, t, [0.002 * (t - 1000), 0.0, -10.0], 0.001 * (t - 1000)))
         if t % 500 == 0:
             link.add(_sample(2, t, [-10.0, 200.0, -10.0], 0.001 * (t - 1000)))
-        rt.begin_tick(_tick(t, k))
-        out = rt.step(_state([-9.0, -8.0, -10.0], t))
-        r = out.reference
-        outs.append((r.pos_ned_m.tobytes(), r.vel_ned_m_s.tobytes(), out.mode, out.notes))
-        rt.end_tick(_state([-9.0, -8.0, -10.0], t), 6, 4)
+        outs.append(_fly_tick(rt, t, k))
     outs.append((b"", b"", Mode.LEAD, (f"timed out {rt.peer_waits_timed_out}",)))
-    rt.close()
-    logs.close()
-    return (tmp_path / "troop.csv").read_bytes(), outs, link.scans
+    return _landed(rt, logs, tmp_path), outs, link.scans
 
 
 def test_a_lockstep_wait_with_nothing_new_to_wait_for_is_skipped_with_the_same_result(
