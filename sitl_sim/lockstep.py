@@ -115,7 +115,7 @@ class Pipeline:
             self._pending[i].clear()
         for f in range(self.frames):
             at = s0 + f * ppa
-            sitl._step_firmwares(rows, at * dt_s)
+            sitl._step_firmwares(rows, at * dt_s, at // ppa)
             world.set_pwm(attitude.step(state, dt_att, rows))
             world.step_rows(rows, at, ppa)
             t = (at + ppa) * dt_s
@@ -231,7 +231,7 @@ class Pipeline:
             ready = select.select(socks, [], [], timeout)[0]
             # only the endpoints that have data, each at its own vehicle's time
             for ep in dict.fromkeys(owner[s.fileno()] for s in ready):
-                ep.poll(self._time_s(ep.index))
+                sitl.poll(ep, self._time_s(ep.index))
             if progress is not None and time.monotonic() >= next_progress:
                 next_progress += progress_period_s
                 sitl.summary.sim_time_s = sitl.now_s

@@ -244,6 +244,17 @@ class Sitl:
         self._pwm_range_us = [np.full(4, m.pwm_max_us - m.pwm_min_us) for m in motors]
         """per vehicle, PWM min and max - min as arrays [us] (array-array ufuncs are faster)"""
         self._lockstep = cfg.clock.kind == "lockstep"
+        outer = round(self.firmwares[0].position_period_s * cfg.rates.attitude_hz)
+        self._outer_frames = max(1, outer)
+        """attitude frames per period of the firmware's position loop (50 Hz: 5 at 250 Hz):
+        every firmware steps at the first frame of each"""
+        self._fw_every = [fw.step_every_frame for fw in self.firmwares]
+        self._fw_input = [True] * cfg.n
+        """per vehicle: a MAVLink message was handled since its firmware's last step"""
+        self._fw_last_s: list[float | None] = [None] * cfg.n
+        """per vehicle: the time of its firmware's last step [s]"""
+        for i, ep in enumerate(self.endpoints):
+            ep.before_command = partial(self._observe, i)
         self._telemetry_of = [partial(self._telemetry, i) for i in range(cfg.n)]
         self._socks = [sock for ep in self.endpoints for sock in ep.sockets()]
         self._owner = {sock.fileno(): ep for ep in self.endpoints for sock in ep.sockets()}
@@ -294,31 +305,62 @@ class Sitl:
             for i in range(len(ground))
         ]
 
-    def _step_firmwares(self, rows: np.ndarray | None, now: float) -> None:
-        """Step the firmware of every vehicle (or of ``rows``) at ``now`` [s] on the world
-        state as it is: new parameters to the attitude law, shaft power, the state
-        machine, its STATUSTEXTs (sent and logged), the set-point for the attitude law."""
+    def _step_firmwares(self, rows: np.ndarray | None, now: float, frame: int) -> None:
+        """Step the firmware of every vehicle (or of ``rows``) due in attitude frame
+        ``frame`` (the world's frame count) at ``now`` [s] on the world state as it is:
+        new parameters to the attitude law, shaft power, the state machine, its
+        STATUSTEXTs (sent and logged), the set-point for the attitude law.
+
+        Due: every vehicle at a frame that starts a position-loop period; otherwise only
+        a firmware that wants every frame (``step_every_frame``) or that was given a
+        MAVLink message since its last step (``_fw_input``). The others' attitude law
+        keeps its set-point (sitl_sim/firmware/commander.py module doc)."""
+        every = self._fw_every
+        if frame % self._outer_frames == 0:
+            if rows is None:
+                order: range | list[int] = range(len(self.firmwares))
+            else:
+                order = rows.tolist()
+        else:
+            due = self._fw_input
+            order = [i for i in (range(len(every)) if rows is None else rows.tolist())
+                     if every[i] or due[i]]  # fmt: skip
+            if not order:
+                return
+            if rows is not None or len(order) < len(every):
+                rows = np.array(order, dtype=np.int64)
         state = self.world.state
         if rows is None:
-            order: range | list[int] = range(len(self.firmwares))
             shaft = fleet_rotor_shaft_power_w(self._drag_n_m_s2, state[:, L.ROTOR])
         else:
-            order = rows.tolist()
             shaft = fleet_rotor_shaft_power_w(self._drag_n_m_s2[rows], state[rows, L.ROTOR])
         shaft_power_w = shaft.tolist()
         snaps = self._snapshots(rows)
-        attitude, versions, dt_att = self.attitude, self._params_version, self.dt_att
+        attitude, versions = self.attitude, self._params_version
+        last_s, fw_input, dt_att = self._fw_last_s, self._fw_input, self.dt_att
         for k, i in enumerate(order):
             fw = self.firmwares[i]
             if fw.params_version != versions[i]:
                 attitude.set_params(i, fw.attitude_params())
                 versions[i] = fw.params_version
             fw.set_shaft_power_w(shaft_power_w[k])
-            out = fw.step(now, snaps[k], dt_att)
+            last = last_s[i]
+            last_s[i] = now
+            fw_input[i] = False
+            out = fw.step(now, snaps[k], dt_att if last is None else now - last)
             for ev in out.events:
                 self.endpoints[i].send_statustext(ev.severity, ev.text, now)
                 self.log.event(now, i, "statustext", ev.text, severity=int(ev.severity))
             attitude.set_setpoint(i, out.setpoint)
+
+    def _observe(self, i: int) -> None:
+        """Vehicle i's firmware sees the world now (a command is about to be handled)."""
+        self.firmwares[i].observe(self._snapshot(i))
+
+    def poll(self, ep: VehicleEndpoint, now_s: float) -> None:
+        """``ep.poll(now_s)``; a message handled makes its firmware step at the next frame."""
+        if ep.poll(now_s):
+            self._fw_input[ep.index] = True
 
     def _telemetry(self, i: int, t_s: float | None = None) -> TelemetrySnapshot:
         """Vehicle i's telemetry snapshot, stamped ``t_s`` [s] (default: the world time)."""
@@ -349,10 +391,10 @@ class Sitl:
         if not self._lockstep:  # only the endpoints with data (one select, not N reads)
             ready = select.select(self._socks, [], [], 0.0)[0]
             for ep in dict.fromkeys(self._owner[s.fileno()] for s in ready):
-                ep.poll(now)
+                self.poll(ep, now)
         state = self.world.state
         attitude = self.attitude
-        self._step_firmwares(None, now)
+        self._step_firmwares(None, now, self.world.steps // self.rates.physics_per_attitude)
         self.world.set_pwm(attitude.step(state, self.dt_att))
         self.world.step(self.rates.physics_per_attitude)
         self.now_s = self.world.time_s
@@ -417,7 +459,7 @@ class Sitl:
         with_data = dict.fromkeys(owner[s.fileno()] for s in select.select(socks, [], [], 0.0)[0])
         for ep in self.endpoints:
             if ep in with_data:
-                ep.poll(self.now_s)
+                self.poll(ep, self.now_s)
             else:
                 ep.flush()
         now_ms = round(self.now_s * 1000.0)  # _answered's threshold
@@ -445,7 +487,7 @@ class Sitl:
             # only the endpoints that have data: with N vehicles, N answers each waking
             # the loop would otherwise cost N x N empty reads per tick
             for ep in dict.fromkeys(owner[s.fileno()] for s in ready):
-                ep.poll(self.now_s)
+                self.poll(ep, self.now_s)
 
     def _drop(self, i: int) -> None:
         """Participant i was silent for the lockstep timeout, or said it powers off: the

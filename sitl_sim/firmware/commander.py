@@ -7,7 +7,18 @@ per inner-loop tick (250 Hz):
 
 1. ``set_rotor_speeds(world.vehicle(i).rotor_speed_rad_s)`` (battery model; optional),
 2. ``step(now_s, snapshot, dt_s)`` -> set-point for the attitude stage (None: motors off),
+   ``dt_s`` being the time since the vehicle's last step,
 3. ``AttitudeStage.step(...)`` with that set-point,
+
+except that, where ``step_every_frame`` is False (PX4), step 2 runs only at the
+frames that start a position-loop period (50 Hz) and at a frame before which a MAVLink
+message for the vehicle was handled; in the other frames the attitude stage keeps the
+last set-point. That is PX4's structure: its commander checks at 100 Hz, its land
+detector at 50 Hz, its position controller on the estimator's output, and an offboard
+attitude set-point reaches the attitude controller when it arrives. Here failsafe
+timers (offboard loss, auto-disarm), the land detector and the battery advance at those
+steps (the battery's power held from the last one), so their timing resolves to 20 ms.
+The one-step and the pipelined lockstep loops apply the same rule (sitl_sim/server.py).
 
 and the MAVLink layer calls ``handle_command`` / ``handle_attitude_target`` as messages
 arrive, reads ``heartbeat()``, ``landed_state()``, ``battery()``, ``params`` for the
@@ -142,6 +153,12 @@ class VehicleFirmware:
         self.offboard_entry_min_rate_hz = offboard_entry_min_rate_hz
         self.position_period_s = 1.0 / position_rate_hz
         self._px4 = self.persona == Persona.PX4
+        self.step_every_frame = not self._px4
+        """True: ``step`` wants every attitude frame (ArduCopter: its guided-angle climb-rate
+        controller runs at the inner-loop rate, as ArduCopter's 400 Hz main loop does).
+        False (PX4): between position-loop periods a step only changes the set-point when
+        an input arrived, so the server may step it only then and at each period (see
+        the module doc)."""
 
         self._mode: ModeSpec = M.boot_mode(self.persona)
         self._armed = False
@@ -404,6 +421,11 @@ class VehicleFirmware:
         """
         self._rotor_speed_rad_s = np.array(rotor_speed_rad_s, dtype=float)
         self._shaft_power_w = shaft_power_w
+
+    def observe(self, state: VehicleSnapshot) -> None:
+        """The vehicle's state now, for a command handled between steps (a mode entry's
+        braking point, a take-off's start): without it, the last ``step``'s state."""
+        self._snap = state
 
     def set_shaft_power_w(self, shaft_power_w: float) -> None:
         """The rotors' :func:`rotor_shaft_power_w` [W] for the battery (call before ``step``).

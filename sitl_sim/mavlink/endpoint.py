@@ -251,6 +251,9 @@ class VehicleEndpoint:
             raise ValueError(f"sysid must be 1..255, got {self.sysid} (vehicle {index})")
         self.persona = Persona(persona)
         self.firmware = firmware
+        self.before_command: Callable[[], None] | None = None
+        """called before a command goes to the firmware (the server gives a firmware
+        stepped only now and then its state now: sitl_sim/server.py)"""
         self.home = home if isinstance(home, GeoPoint) else GeoPoint(*map(float, home))
         self.ports = ports if ports is not None else PortPlan()
         self.gcs_profile = gcs_profile

@@ -262,6 +262,8 @@ class MessageHandlers:
                 result = local
             else:
                 cmd = CommandIn(command, params, src_sys, src_comp)
+                if self.ep.before_command is not None:
+                    self.ep.before_command()
                 out: CommandOut | None = self.ep.firmware.handle_command(cmd, now_s)
                 result = MavResult.UNSUPPORTED if out is None else MavResult(out.result)
                 text = "" if out is None else out.text

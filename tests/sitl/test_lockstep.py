@@ -162,8 +162,9 @@ def test_a_silent_client_is_dropped_and_its_vehicle_fails_safe(sitl_process, tmp
     drop = [e for e in events if e["kind"] == "lockstep" and "silent" in e["text"]]
     assert [e["t_s"] for e in drop] == [3.02]  # dropped while waiting for tick 3020
     fs = [e for e in events if e["text"].startswith("Failsafe: offboard lost")]
-    # the last setpoint arrived at 3.000 s; COM_OF_LOSS_T = 1 s of simulated time
-    assert fs and 4.0 <= fs[0]["t_s"] <= 4.01, fs
+    # the last setpoint arrived at 3.000 s; COM_OF_LOSS_T = 1 s of simulated time, seen
+    # at the first firmware step after it (PX4 firmware steps every 20 ms between inputs)
+    assert fs and 4.0 < fs[0]["t_s"] <= 4.02, fs
 
 
 def test_a_client_that_powers_off_is_not_waited_for(sitl_process, tmp_path) -> None:  # type: ignore[no-untyped-def]
