@@ -29,6 +29,13 @@ SITL vehicles do not act on each other. One thing differs by design: a contact i
 only once every vehicle has flown the frame, so its STATUSTEXT reaches the vehicles with
 the next tick's telemetry instead of this one's.
 
+A tick in which no firmware of the group steps after its first frame (PX4 firmwares
+step at the start of each 20 ms position-loop period and after a message: the lockstep
+tick's frames when both are 20 ms; sitl_sim/server.py ``_step_firmwares``) is flown in
+one numba call (sitl_sim/frames_kernel.py ``fly_frames``: the per-frame calls' bits),
+and the telemetry and ground truth read each frame's recorded state. Otherwise, for
+example with ArduCopter firmwares, which step every frame, the frames go one by one.
+
 Letting vehicles run further ahead (up to the swarm's publish period) measured no faster
 with 3 or 28 vehicles (bench/README.md), so one tick it is.
 """
@@ -44,6 +51,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sitl_sim.firmware.api import Severity
+from sitl_sim.frames_kernel import fly_frames
 from sitl_sim.physics import layout as L
 
 if TYPE_CHECKING:
@@ -79,6 +87,9 @@ class Pipeline:
         self._rows: dict[int, tuple[list, list, list, list]] = {}
         """the ground-truth rows due this tick, by frame: each vehicle's state values,
         PWM, armed, mode as it flies the frame"""
+        self._xs = np.zeros((frames_per_tick, n, L.STATE_SIZE))
+        self._pwm = np.zeros((frames_per_tick, n, 4))
+        """each frame's end state and PWM of the vehicles flown in one call (fly_frames)"""
         self.split_ticks = 0
         """ticks the vehicles flew in more than one group (the overlap happened)"""
         self._groups_this_tick = 0
@@ -100,6 +111,17 @@ class Pipeline:
 
     # --- stepping ----------------------------------------------------------------------
 
+    def _one_call(self, frame0: int, group: list[int]) -> bool:
+        """The tick from attitude frame ``frame0`` needs no firmware step of ``group``
+        after its first frame (no position-loop period starts inside it, and no firmware
+        wants every frame; no message is read during a step), so its frames can be
+        flown in one call."""
+        outer = self.sitl._outer_frames
+        every = self.sitl._fw_every
+        return all((frame0 + f) % outer for f in range(1, self.frames)) and not any(
+            every[i] for i in group
+        )
+
     def step_group(self, group: list[int]) -> None:
         """Fly the vehicles ``group`` (all at the world's tick) through one tick."""
         sitl = self.sitl
@@ -113,23 +135,45 @@ class Pipeline:
             for text in self._pending[i]:
                 endpoints[i].send_statustext(Severity.CRITICAL, text, s0 * dt_s)
             self._pending[i].clear()
-        for f in range(self.frames):
-            at = s0 + f * ppa
-            sitl._step_firmwares(rows, at * dt_s, at // ppa)
-            world.set_pwm(attitude.step(state, dt_att, rows))
-            world.step_rows(rows, at, ppa)
-            t = (at + ppa) * dt_s
-            self._pos[f, rows] = state[rows, L.POS]
-            for i in group:
-                endpoints[i].publish(t, partial(sitl._telemetry, i, t), False)
-            taken = self._rows.get(f)
-            if taken is not None:
-                xs, pwms, armed, modes = taken
+        if self._one_call(s0 // ppa, group):
+            # no firmware step after the first frame: the tick's frames in one call
+            sitl._step_firmwares(rows, s0 * dt_s, s0 // ppa)
+            xs_by_frame, pwm_by_frame = self._xs, self._pwm
+            fly_frames(world, attitude, rows, s0, self.frames, ppa, dt_att,
+                       xs_by_frame, pwm_by_frame)  # fmt: skip
+            telemetry = sitl._telemetry_from
+            for f in range(self.frames):
+                t = (s0 + (f + 1) * ppa) * dt_s
+                xs_f, pwm_f = xs_by_frame[f], pwm_by_frame[f]
+                self._pos[f, rows] = xs_f[rows, L.POS]
                 for i in group:
-                    xs[i] = state[i, :13].tolist()
-                    pwms[i] = world.pwm_us[i].tolist()
-                    armed[i] = firmwares[i].armed
-                    modes[i] = firmwares[i].mode.name  # heartbeat().mode_name
+                    endpoints[i].publish(t, partial(telemetry, i, t, xs_f, pwm_f), False)
+                taken = self._rows.get(f)
+                if taken is not None:
+                    xs, pwms, armed, modes = taken
+                    for i in group:
+                        xs[i] = xs_f[i, :13].tolist()
+                        pwms[i] = pwm_f[i].tolist()
+                        armed[i] = firmwares[i].armed
+                        modes[i] = firmwares[i].mode.name  # heartbeat().mode_name
+        else:
+            for f in range(self.frames):
+                at = s0 + f * ppa
+                sitl._step_firmwares(rows, at * dt_s, at // ppa)
+                world.set_pwm(attitude.step(state, dt_att, rows))
+                world.step_rows(rows, at, ppa)
+                t = (at + ppa) * dt_s
+                self._pos[f, rows] = state[rows, L.POS]
+                for i in group:
+                    endpoints[i].publish(t, partial(sitl._telemetry, i, t), False)
+                taken = self._rows.get(f)
+                if taken is not None:
+                    xs, pwms, armed, modes = taken
+                    for i in group:
+                        xs[i] = state[i, :13].tolist()
+                        pwms[i] = world.pwm_us[i].tolist()
+                        armed[i] = firmwares[i].armed
+                        modes[i] = firmwares[i].mode.name  # heartbeat().mode_name
         for i in group:
             endpoints[i].flush()  # the tick's telemetry, one datagram per link
             self.ticks[i] += 1

@@ -37,6 +37,7 @@ from sitl_sim.firmware.battery import fleet_rotor_shaft_power_w
 from sitl_sim.firmware.commander import VehicleFirmware
 from sitl_sim.firmware.fleet_attitude import FleetAttitude
 from sitl_sim.firmware.params import ParamStore
+from sitl_sim.frames_kernel import fly_frames
 from sitl_sim.lockstep import Pipeline
 from sitl_sim.mavlink.endpoint import PortPlan, VehicleEndpoint, check_fleet_ports
 from sitl_sim.mavlink.telemetry import TelemetrySnapshot
@@ -153,14 +154,19 @@ class RunSummary:
 
 
 def _warm_up_kernels(cfg: SitlConfig, params: AttitudeParams) -> None:
-    """One call of each of the frame's numba kernels (attitude + mixer, RK4, contacts) on
-    a throwaway one-vehicle copy, so they are compiled or loaded from the cache now."""
+    """One call of each of the frame's numba kernels (attitude + mixer, RK4, contacts;
+    in lockstep also a tick's frames in one call) on a throwaway one-vehicle copy, so
+    they are compiled or loaded from the cache now."""
     af = cfg.airframes[0]
     world = World((af,), np.zeros((1, 3)), [0.0], wind=cfg.wind, dt_s=1.0 / cfg.rates.physics_hz)
     attitude = FleetAttitude((af,), [params])
     attitude.set_setpoint(0, AttitudeSetpoint(np.array([1.0, 0.0, 0.0, 0.0]), 0.5))
     world.set_pwm(attitude.step(world.state, 1.0 / cfg.rates.attitude_hz))
     world.step(cfg.rates.physics_per_attitude)
+    if cfg.clock.kind == "lockstep":  # its ticks only (first compile about 3 s, then 0.2 s)
+        ppa, rows = cfg.rates.physics_per_attitude, np.zeros(1, dtype=np.int64)
+        fly_frames(world, attitude, rows, world.steps, 1, ppa, 1.0 / cfg.rates.attitude_hz,
+                   np.zeros((1, 1, L.STATE_SIZE)), np.zeros((1, 1, 4)))  # fmt: skip
     radii = np.full(2, 1.25 * af.body.arm_length_m)  # a pair, so the pair test runs too
     ContactMonitor(radii, cfg.obstacles).update(np.array([[0.0, 0.0, -5.0], [0.0, 50.0, -5.0]]))
 
@@ -364,8 +370,15 @@ class Sitl:
 
     def _telemetry(self, i: int, t_s: float | None = None) -> TelemetrySnapshot:
         """Vehicle i's telemetry snapshot, stamped ``t_s`` [s] (default: the world time)."""
-        x = self.world.state[i].copy()  # one private copy; the fields are views of it
-        pwm = self.world.pwm_us[i].copy()
+        return self._telemetry_from(i, t_s, self.world.state, self.world.pwm_us)
+
+    def _telemetry_from(
+        self, i: int, t_s: float | None, state: np.ndarray, pwm_us: np.ndarray
+    ) -> TelemetrySnapshot:
+        """:meth:`_telemetry` from ``state`` (N, STATE_SIZE) and ``pwm_us`` (N, 4) instead
+        of the world's (a frame recorded by sitl_sim/frames_kernel.py)."""
+        x = state[i].copy()  # one private copy; the fields are views of it
+        pwm = pwm_us[i].copy()
         pwm_min_us, pwm_range_us = self._pwm_min_us[i], self._pwm_range_us[i]
         norm = (pwm - pwm_min_us) / pwm_range_us  # elementwise: as with the scalars
         np.maximum(norm, _ZEROS_4, out=norm)  # np.clip, without its overhead

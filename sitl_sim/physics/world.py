@@ -132,11 +132,19 @@ class World:
         self.steps = int(steps)
         self.time_s = self.steps * self.dt_s
 
-    def _integrate(self, rows: np.ndarray, time_s: float, n_steps: int) -> None:
+    def prepare_wind(self, at_steps: int, n_steps: int) -> None:
+        """Fill in the wind rows for ``n_steps`` integration steps from step ``at_steps``,
+        as :meth:`step_rows` does before integrating (sitl_sim/frames_kernel.py)."""
+        self._fill_wind(at_steps * self.dt_s, n_steps)
+
+    def _fill_wind(self, time_s: float, n_steps: int) -> None:
         wind = self.wind
         if wind is not self._steady_wind:  # a steady wind's rows stay filled in
             self._wind_rows[:] = wind.at(time_s + 0.5 * n_steps * self.dt_s)
             self._steady_wind = None if wind.gusts else wind
+
+    def _integrate(self, rows: np.ndarray, time_s: float, n_steps: int) -> None:
+        self._fill_wind(time_s, n_steps)
         rk4_steps(
             self.state,
             self.params,
