@@ -39,20 +39,7 @@ _P_PWM_MIN = L.P_PWM_MIN
 
 @njit(cache=True)
 def frames_kernel(
-    kind: np.ndarray,
-    state: np.ndarray,
-    q_sp: np.ndarray,
-    rates_ff: np.ndarray,
-    rates_sp: np.ndarray,
-    thrust_norm: np.ndarray,
-    integral: np.ndarray,
-    mode: np.ndarray,
-    gains: np.ndarray,
-    inertia: np.ndarray,
-    mlim: np.ndarray,
-    ilim: np.ndarray,
-    max_thrust_n: np.ndarray,
-    mix: np.ndarray,
+    law: tuple,
     dt_att_s: float,
     att_pwm_us: np.ndarray,
     deferred: np.ndarray,
@@ -69,20 +56,19 @@ def frames_kernel(
     states_out: np.ndarray,
     pwm_out: np.ndarray,
 ) -> int:
-    """Frames ``first`` .. ``stop - 1``: per frame the attitude kernel for ``rows``, then
-    (unless it deferred a vehicle) every vehicle's ESC inputs from its output as
-    ``World.set_pwm`` sets them, ``ppa`` RK4 steps of ``rows`` and the record of their
-    state and PWM in ``states_out[f]``, ``pwm_out[f]``.
+    """Frames ``first`` .. ``stop - 1``: per frame the attitude kernel for ``rows``
+    (``law``: ``FleetAttitude.kernel_arrays(state)``), then (unless it deferred a
+    vehicle) every vehicle's ESC inputs from its output as ``World.set_pwm`` sets them,
+    ``ppa`` RK4 steps of ``rows`` and the record of their state and PWM in
+    ``states_out[f]``, ``pwm_out[f]``.
 
     Returns ``stop``, or the frame whose attitude step deferred a vehicle (the rest of
     that frame not done).
     """
+    state = law[1]
     n = state.shape[0]
     for f in range(first, stop):
-        n_deferred = fleet_attitude_kernel(
-            kind, state, q_sp, rates_ff, rates_sp, thrust_norm, integral, mode, gains,
-            inertia, mlim, ilim, max_thrust_n, mix, dt_att_s, att_pwm_us, deferred, rows,
-        )  # fmt: skip
+        n_deferred = fleet_attitude_kernel(*law, dt_att_s, att_pwm_us, deferred, rows)  # type: ignore[call-arg]
         if n_deferred:
             return f
         for v in range(n):
@@ -120,17 +106,15 @@ def fly_frames(
     if world.pwm_us.shape != attitude.pwm_us.shape or not world.pwm_us.flags.writeable:
         world.pwm_us = np.array(world.pwm_us, dtype=float)
     gusts = world.wind.gusts
+    law = attitude.kernel_arrays(world.state)
     f = 0
     while f < frames:
         stop = f + 1 if gusts else frames
         world.prepare_wind(at_steps + f * ppa, ppa)
         done = frames_kernel(
-            attitude.kind, world.state, attitude.q_sp, attitude.rates_ff, attitude.rates_sp,
-            attitude.thrust_norm, attitude.integral, attitude.mode, attitude.gains,
-            attitude.inertia, attitude.mlim, attitude.ilim, attitude.max_thrust_n,
-            attitude.mix, float(dt_att_s), attitude.pwm_us, attitude._deferred, rows,
-            world.params, world.pwm_us, world._wind_rows, world.dt_s, int(ppa),
-            world.ground_down_m, world.impact_speed_m_s, f, stop, states_out, pwm_out,
+            law, float(dt_att_s), attitude.pwm_us, attitude._deferred, rows, world.params,
+            world.pwm_us, world._wind_rows, world.dt_s, int(ppa), world.ground_down_m,
+            world.impact_speed_m_s, f, stop, states_out, pwm_out,
         )  # fmt: skip
         if done == stop:
             f = stop

@@ -207,15 +207,24 @@ class FleetAttitude:
         """
         if rows is None:
             rows = self.all_rows
-        n_deferred = fleet_attitude_kernel(
-            self.kind, state, self.q_sp, self.rates_ff, self.rates_sp, self.thrust_norm,
-            self.integral, self.mode, self.gains, self.inertia, self.mlim, self.ilim,
-            self.max_thrust_n, self.mix, float(dt_s), self.pwm_us, self._deferred, rows,
+        # (numba's Dispatcher stub does not take a star-argument: the ignores)
+        n_deferred = fleet_attitude_kernel(  # type: ignore[call-arg]
+            *self.kernel_arrays(state),  # type: ignore[arg-type]
+            float(dt_s), self.pwm_us, self._deferred, rows,
         )  # fmt: skip
         if n_deferred:
             for i in rows[self._deferred[rows]].tolist():
                 self._reference_step(i, state[i], dt_s)
         return self.pwm_us
+
+    def kernel_arrays(self, state: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:func:`fleet_attitude_kernel`'s arguments before ``dt_s``, with the world
+        ``state`` (N, STATE_SIZE): its set-points, memory and constants."""
+        return (
+            self.kind, state, self.q_sp, self.rates_ff, self.rates_sp, self.thrust_norm,
+            self.integral, self.mode, self.gains, self.inertia, self.mlim, self.ilim,
+            self.max_thrust_n, self.mix,
+        )  # fmt: skip
 
     def controller_state(self, i: int) -> att.AttitudeState:
         """Vehicle i's controller memory as the reference law's state."""

@@ -10,43 +10,24 @@ from __future__ import annotations
 import select
 import socket
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from companion.control.gains import load_gains
 from sitl_sim.clock import ClockConfig
 from sitl_sim.firmware.api import FirmwareOutput, Persona, VehicleSnapshot
-from sitl_sim.mavlink.endpoint import PortPlan
 from sitl_sim.physics import layout as L
-from sitl_sim.server import Sitl, SitlConfig
-from tests.sitl.conftest import free_port_offset
-from uavcore.airframe import load_airframe
+from sitl_sim.server import Sitl
+from tests.sitl.in_process import in_process_sitl
 
-ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.sitl  # binds loopback UDP ports
 
 
 def _sitl(n: int, persona: str = "px4") -> tuple[Sitl, int]:
     """n PX4 (or ArduCopter) vehicles on a 100x speed-up clock, the sockets read in frame()."""
-    offset = free_port_offset(n)
-    af = load_airframe(ROOT / "configs" / "vehicles" / "x500_quadx.toml")
-    gains = load_gains(ROOT / "configs" / "gains" / "x500_quadx.toml")
-    ports = PortPlan(14580 + offset, 14540 + offset, 18570 + offset, 14550 + offset,
-                     gcs_link=False)  # fmt: skip
-    cfg = SitlConfig(
-        airframes=(af,) * n,
-        gains=(gains,) * n,
-        start_ned_m=np.array([[5.0 * i, 0.0, 0.0] for i in range(n)]),
-        start_yaw_rad=np.zeros(n),
-        persona=Persona(persona),
-        clock=ClockConfig("speedup", speedup=100.0),
-        ports=ports,
-    )
-    return Sitl(cfg), offset
+    return in_process_sitl(n, persona=Persona(persona), clock=ClockConfig("speedup", speedup=100.0))
 
 
 def _count_steps(sitl: Sitl) -> list[list[tuple[int, float]]]:
