@@ -8,7 +8,7 @@ non-finite entry replaced by the vehicle's PWM min) and ``ppa`` RK4 steps
 and their numpy glue cost more than the compiled work inside them. When nothing else
 happens between frames (no firmware step: sitl_sim/lockstep.py), :func:`fly_frames`
 does a run of frames in one call of :func:`frames_kernel`: the same kernels in the same
-order on the same arrays, so the same bits (tests/sitl/test_frames_kernel.py), and it
+order on the same arrays, so the same bits (tests/sitl_firmware/test_frames_kernel.py), and it
 records each frame's end state and PWM for the telemetry and the ground truth.
 
 A vehicle whose measured attitude is not finite takes the reference attitude path

@@ -122,11 +122,37 @@ class Pipeline:
             every[i] for i in group
         )
 
+    def _frame_done(
+        self,
+        f: int,
+        t: float,
+        group: list[int],
+        rows: np.ndarray,
+        xs: np.ndarray,
+        pwm_us: np.ndarray,
+    ) -> None:
+        """``group`` (``rows``) flew frame ``f`` of the tick, to ``t`` [s], ending at the
+        states ``xs`` (N, STATE_SIZE) and PWM ``pwm_us`` (N, 4) (the world's arrays, or
+        the frame's record from :func:`fly_frames`): the positions for the contact
+        checks, each vehicle's telemetry due, the ground-truth rows due."""
+        sitl = self.sitl
+        endpoints, firmwares, telemetry = sitl.endpoints, sitl.firmwares, sitl._telemetry_from
+        self._pos[f, rows] = xs[rows, L.POS]
+        for i in group:
+            endpoints[i].publish(t, partial(telemetry, i, t, xs, pwm_us), False)
+        taken = self._rows.get(f)
+        if taken is not None:
+            xs_out, pwms, armed, modes = taken
+            for i in group:
+                xs_out[i] = xs[i, :13].tolist()
+                pwms[i] = pwm_us[i].tolist()
+                armed[i] = firmwares[i].armed
+                modes[i] = firmwares[i].mode.name  # heartbeat().mode_name
+
     def step_group(self, group: list[int]) -> None:
         """Fly the vehicles ``group`` (all at the world's tick) through one tick."""
         sitl = self.sitl
-        world, attitude, endpoints, firmwares = (
-            sitl.world, sitl.attitude, sitl.endpoints, sitl.firmwares)  # fmt: skip
+        world, attitude, endpoints = sitl.world, sitl.attitude, sitl.endpoints
         rows = np.array(group, dtype=np.int64)
         state = world.state
         ppa, dt_s, dt_att = self.ppa, self.dt_s, sitl.dt_att
@@ -138,42 +164,17 @@ class Pipeline:
         if self._one_call(s0 // ppa, group):
             # no firmware step after the first frame: the tick's frames in one call
             sitl._step_firmwares(rows, s0 * dt_s, s0 // ppa)
-            xs_by_frame, pwm_by_frame = self._xs, self._pwm
-            fly_frames(world, attitude, rows, s0, self.frames, ppa, dt_att,
-                       xs_by_frame, pwm_by_frame)  # fmt: skip
-            telemetry = sitl._telemetry_from
+            fly_frames(world, attitude, rows, s0, self.frames, ppa, dt_att, self._xs, self._pwm)
             for f in range(self.frames):
-                t = (s0 + (f + 1) * ppa) * dt_s
-                xs_f, pwm_f = xs_by_frame[f], pwm_by_frame[f]
-                self._pos[f, rows] = xs_f[rows, L.POS]
-                for i in group:
-                    endpoints[i].publish(t, partial(telemetry, i, t, xs_f, pwm_f), False)
-                taken = self._rows.get(f)
-                if taken is not None:
-                    xs, pwms, armed, modes = taken
-                    for i in group:
-                        xs[i] = xs_f[i, :13].tolist()
-                        pwms[i] = pwm_f[i].tolist()
-                        armed[i] = firmwares[i].armed
-                        modes[i] = firmwares[i].mode.name  # heartbeat().mode_name
+                self._frame_done(f, (s0 + (f + 1) * ppa) * dt_s, group, rows,
+                                 self._xs[f], self._pwm[f])  # fmt: skip
         else:
             for f in range(self.frames):
                 at = s0 + f * ppa
                 sitl._step_firmwares(rows, at * dt_s, at // ppa)
                 world.set_pwm(attitude.step(state, dt_att, rows))
                 world.step_rows(rows, at, ppa)
-                t = (at + ppa) * dt_s
-                self._pos[f, rows] = state[rows, L.POS]
-                for i in group:
-                    endpoints[i].publish(t, partial(sitl._telemetry, i, t), False)
-                taken = self._rows.get(f)
-                if taken is not None:
-                    xs, pwms, armed, modes = taken
-                    for i in group:
-                        xs[i] = state[i, :13].tolist()
-                        pwms[i] = world.pwm_us[i].tolist()
-                        armed[i] = firmwares[i].armed
-                        modes[i] = firmwares[i].mode.name  # heartbeat().mode_name
+                self._frame_done(f, (at + ppa) * dt_s, group, rows, state, world.pwm_us)
         for i in group:
             endpoints[i].flush()  # the tick's telemetry, one datagram per link
             self.ticks[i] += 1
