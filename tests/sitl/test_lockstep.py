@@ -200,7 +200,10 @@ def test_a_dropped_client_rejoins_when_it_answers_again(sitl_process) -> None:  
         v.next_tick_ms = 0  # answer the newest telemetry from now on, every tick
         client.pump(2.0, answer=True)
         stamp = v.newest_ms
-        client.pump(1.0, answer=False)  # back in lockstep: the world waits for us again
+        # back in lockstep: the world waits for us again. Half the lockstep timeout (1 s,
+        # counted from our last answer, before this pump starts): a pump as long as the
+        # timeout could see the world drop us again and run on at its end (a CI failure)
+        client.pump(0.5, answer=False)
         assert v.newest_ms - stamp <= 20, f"world ran on {v.newest_ms - stamp} ms without us"
     finally:
         client.close()
